@@ -1,0 +1,76 @@
+"""The `gcs` command: one entry point, subcommands registered in two tables.
+
+Each subcommand is a module with ``add_arguments(parser)`` and ``run(args) -> int``.
+Modules are imported only when their subcommand runs, so ``gcs --help`` stays fast and
+a broken optional dependency of one benchmark does not break the others.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from gcs.errors import UserError
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {}
+
+# `gcs bench NAME` -> (module, one-line help). Benchmarks print JSON on stdout.
+BENCHES: dict[str, tuple[str, str]] = {
+    "sim": ("gcs.bench.sim", "physics/control step cost, single and batched; real-time capacity"),
+}
+
+
+def _add_table(sub: argparse._SubParsersAction, table: dict[str, tuple[str, str]]) -> None:
+    for name, (module, help_text) in sorted(table.items()):
+        parser = sub.add_parser(name, help=help_text, description=help_text)
+        parser.set_defaults(_module=module)
+        parser.set_defaults(_parser=parser)
+        # Arguments are added lazily below, once we know which subcommand runs.
+
+
+def build_parser(argv: list[str]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gcs", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_table(sub, COMMANDS)
+    bench = sub.add_parser("bench", help="benchmarks (JSON on stdout)")
+    bench_sub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")
+    _add_table(bench_sub, BENCHES)
+    # Let the chosen module add its own arguments before the real parse.
+    chosen = _chosen_module(argv)
+    if chosen is not None:
+        module_name, subparser = chosen(sub, bench_sub)
+        importlib.import_module(module_name).add_arguments(subparser)
+    return parser
+
+
+def _chosen_module(argv: list[str]):
+    words = [a for a in argv if not a.startswith("-")]
+    if not words:
+        return None
+    if words[0] == "bench" and len(words) > 1 and words[1] in BENCHES:
+        name = words[1]
+        return lambda sub, bench_sub: (BENCHES[name][0], bench_sub.choices[name])
+    if words[0] in COMMANDS:
+        name = words[0]
+        return lambda sub, bench_sub: (COMMANDS[name][0], sub.choices[name])
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv)
+    args = parser.parse_args(argv)
+    module = importlib.import_module(args._module)
+    try:
+        return int(module.run(args) or 0)
+    except UserError as exc:
+        print(f"gcs: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
