@@ -1,0 +1,200 @@
+"""Exact point and conservative segment validity against the world's static primitives.
+
+A point is *valid* when it lies inside the world bounds and at least ``clearance_m`` from
+every static obstacle (signed distances from :mod:`gcs.model.geometry`). Moving obstacles are
+the local planner's business and are ignored here. Everything is local NED, metres.
+
+The *margin* ``m(p) = min(static_distance(p) − clearance_m, bounds.distance_inside(p))`` is a
+minimum of 1-Lipschitz functions, hence 1-Lipschitz, and ``p`` is valid iff ``m(p) ≥ 0``.
+Segment checks use that: on a piece of length ``ℓ`` with end margins ``m0, m1`` the margin
+never drops below ``(m0 + m1 − ℓ) / 2``. Pieces whose bound is negative are bisected until
+proven clear, disproven (a sample with ``m < 0``), or shorter than ``tol_m`` (then rejected).
+So ``segment_valid`` never accepts a segment that touches the clearance zone, and accepts
+every segment whose true minimum margin is at least ``tol_m / 2``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from gcs.global_planning.problem import PlannerStatus, PlanningProblem, PlanResult, PlanStats
+from gcs.model.geometry import as_points
+from gcs.model.world import World
+
+_MAX_PIECES = 200_000  # bound on pieces alive at one bisection level (then: reject, conservative)
+
+
+class ValidityChecker:
+    """Validity queries for one world and one clearance (metres)."""
+
+    def __init__(self, world: World, clearance_m: float, tol_m: float = 1e-3) -> None:
+        if not (np.isfinite(clearance_m) and clearance_m >= 0):
+            raise ValueError(f"clearance_m must be a finite number ≥ 0, got {clearance_m!r}")
+        if not (np.isfinite(tol_m) and tol_m > 0):
+            raise ValueError(f"tol_m must be a finite number > 0, got {tol_m!r}")
+        self.world = world
+        self.clearance_m = float(clearance_m)
+        self.tol_m = float(tol_m)
+        self._shapes = tuple(world.obstacles)
+        if self._shapes:
+            boxes = [s.aabb() for s in self._shapes]
+            self._lo = np.array([b[0] for b in boxes], float)
+            self._hi = np.array([b[1] for b in boxes], float)
+        else:
+            self._lo = self._hi = np.empty((0, 3))
+        self.point_evaluations = 0  # how many points were evaluated (for stats)
+
+    # ------------------------------------------------------------------ points
+
+    def clearance(self, points_ned_m: np.ndarray) -> np.ndarray:
+        """(M,) signed distance (m) to the nearest static primitive (inf without obstacles)."""
+        p = as_points(points_ned_m)
+        return self._distance(p, cap=np.inf)
+
+    def margin(self, points_ned_m: np.ndarray, cap_m: float = np.inf) -> np.ndarray:
+        """(M,) ``min(clearance − clearance_m, distance inside bounds, cap_m)`` in metres.
+
+        Valid iff ≥ 0. Primitives whose box is farther than ``cap_m + clearance_m`` from every
+        query point are skipped, which cannot change the capped value.
+        """
+        p = as_points(points_ned_m)
+        self.point_evaluations += len(p)
+        d = self._distance(p, cap=cap_m + self.clearance_m) - self.clearance_m
+        inside = self.world.bounds.distance_inside(p)
+        return np.minimum(np.minimum(d, inside), cap_m)
+
+    def is_valid(self, points_ned_m: np.ndarray) -> np.ndarray:
+        """(M,) bool: inside bounds and at least ``clearance_m`` from every primitive."""
+        return self.margin(points_ned_m, cap_m=1.0) >= 0.0
+
+    def _distance(self, p: np.ndarray, cap: float) -> np.ndarray:
+        out = np.full(len(p), np.inf)
+        if not self._shapes or len(p) == 0:
+            return out
+        if np.isfinite(cap):
+            # Distance from the query batch's box to each primitive's box: a lower bound.
+            qlo, qhi = p.min(axis=0), p.max(axis=0)
+            gap = np.maximum(np.maximum(self._lo - qhi, qlo - self._hi), 0.0)
+            near = np.flatnonzero(np.linalg.norm(gap, axis=1) < cap)
+        else:
+            near = range(len(self._shapes))
+        for k in near:
+            np.minimum(out, self._shapes[k].signed_distance(p), out=out)
+        return out
+
+    def nearest_obstacle(self, point_ned_m: np.ndarray) -> tuple[int, float]:
+        """Index into ``world.obstacles`` of the closest primitive and its signed distance (m);
+        (-1, inf) without obstacles."""
+        p = as_points(point_ned_m)[:1]
+        if not self._shapes:
+            return -1, float("inf")
+        d = np.array([s.signed_distance(p)[0] for s in self._shapes])
+        k = int(np.argmin(d))
+        return k, float(d[k])
+
+    def explain(self, point_ned_m: np.ndarray) -> str:
+        """Why a point is invalid (or 'valid'), naming the bound axis or the obstacle."""
+        p = as_points(point_ned_m)[0]
+        b = self.world.bounds
+        axes = ("north", "east", "down")
+        for ax in range(3):
+            if p[ax] < b.min_ned_m[ax]:
+                return (f"{p.tolist()} is outside the bounds: {axes[ax]} {p[ax]:.3f} m < "
+                        f"min {b.min_ned_m[ax]:.3f} m")
+            if p[ax] > b.max_ned_m[ax]:
+                return (f"{p.tolist()} is outside the bounds: {axes[ax]} {p[ax]:.3f} m > "
+                        f"max {b.max_ned_m[ax]:.3f} m")
+        k, d = self.nearest_obstacle(p)
+        if k >= 0 and d < self.clearance_m:
+            where = "inside" if d < 0 else f"{d:.3f} m from"
+            return (f"{p.tolist()} is {where} obstacle #{k} ({type(self._shapes[k]).__name__}"
+                    f"{', depth %.3f m' % -d if d < 0 else ''}); clearance "
+                    f"{self.clearance_m:.3f} m is required")
+        return "valid"
+
+    # ---------------------------------------------------------------- segments
+
+    def segment_valid(self, a_ned_m: np.ndarray, b_ned_m: np.ndarray) -> bool:
+        """True iff the segment a→b is proven clear (see the module docstring)."""
+        return bool(self.segments_valid(as_points(a_ned_m), as_points(b_ned_m))[0])
+
+    def path_valid(self, path_ned_m: np.ndarray) -> bool:
+        """True iff every segment of the (K, 3) polyline is proven clear."""
+        p = as_points(path_ned_m)
+        if len(p) == 1:
+            return bool(self.is_valid(p)[0])
+        return bool(np.all(self.segments_valid(p[:-1], p[1:])))
+
+    def segments_valid(self, a_ned_m: np.ndarray, b_ned_m: np.ndarray) -> np.ndarray:
+        """(N,) bool for N segments a[i]→b[i], checked together level by level."""
+        a, b = as_points(a_ned_m), as_points(b_ned_m)
+        if a.shape != b.shape:
+            raise ValueError(f"segment ends differ in shape: {a.shape} vs {b.shape}")
+        n = len(a)
+        ok = np.ones(n, bool)
+        if n == 0:
+            return ok
+        length = np.linalg.norm(b - a, axis=1)
+        cap = float(length.max()) + 1.0
+        m_a = self.margin(a, cap)
+        m_b = self.margin(b, cap)
+        ok &= (m_a >= 0) & (m_b >= 0)
+        # Active pieces: segment id, t0, t1, margins at both ends.
+        seg = np.flatnonzero(ok)
+        t0, t1 = np.zeros(len(seg)), np.ones(len(seg))
+        m0, m1 = m_a[seg], m_b[seg]
+        while len(seg):
+            ell = (t1 - t0) * length[seg]
+            proven = (m0 + m1 - ell) >= 0.0
+            open_ = ~proven & ok[seg]
+            too_short = open_ & (ell < self.tol_m)
+            ok[seg[too_short]] = False
+            split = open_ & ~too_short
+            seg, t0, t1, m0, m1 = seg[split], t0[split], t1[split], m0[split], m1[split]
+            if len(seg) == 0:
+                break
+            if len(seg) > _MAX_PIECES:
+                ok[np.unique(seg)] = False
+                break
+            tm = 0.5 * (t0 + t1)
+            pm = a[seg] + tm[:, None] * (b[seg] - a[seg])
+            mm = self.margin(pm, cap)
+            hit = mm < 0.0
+            ok[seg[hit]] = False
+            keep = ~hit & ok[seg]
+            seg, t0, t1, m0, m1, tm, mm = (x[keep] for x in (seg, t0, t1, m0, m1, tm, mm))
+            seg = np.concatenate([seg, seg])
+            t0, t1 = np.concatenate([t0, tm]), np.concatenate([tm, t1])
+            m0, m1 = np.concatenate([m0, mm]), np.concatenate([mm, m1])
+        return ok
+
+    def segment_min_margin(self, a_ned_m: np.ndarray, b_ned_m: np.ndarray,
+                           spacing_m: float = 1e-3) -> float:
+        """A lower bound (within ``spacing_m / 2``) on the margin along a→b, by dense sampling.
+
+        Slow and simple: meant for verification in tests and benchmarks.
+        """
+        a, b = as_points(a_ned_m)[0], as_points(b_ned_m)[0]
+        length = float(np.linalg.norm(b - a))
+        n = max(2, int(np.ceil(length / spacing_m)) + 1)
+        ts = np.linspace(0.0, 1.0, n)
+        m = self.margin(a + ts[:, None] * (b - a))
+        return float(m.min() - 0.5 * length / (n - 1))
+
+
+def check_endpoints(problem: PlanningProblem, checker: ValidityChecker,
+                    started_s: float) -> PlanResult | None:
+    """INVALID_START / INVALID_GOAL result with the reason, or None when both are valid."""
+    ends = np.stack([problem.start_ned_m, problem.goal_ned_m])
+    valid = checker.is_valid(ends)
+    for which, status, k in (("start", PlannerStatus.INVALID_START, 0),
+                             ("goal", PlannerStatus.INVALID_GOAL, 1)):
+        if not valid[k]:
+            stats = PlanStats(time_s=time.perf_counter() - started_s)
+            return PlanResult.failure(status, f"{which} {checker.explain(ends[k])}", stats)
+    return None
+
+
+__all__ = ["ValidityChecker", "check_endpoints"]
