@@ -34,7 +34,7 @@ def test_hello4_heights_become_ned_down(hello4):
     boxes = [o for o in hello4.world.obstacles if isinstance(o, Box)]
     cyl = [o for o in hello4.world.obstacles if isinstance(o, Cylinder)]
     sph = [o for o in hello4.world.obstacles if isinstance(o, Sphere)]
-    assert len(boxes) == 1 and len(cyl) == 2 and len(sph) == 1
+    assert (len(boxes), len(cyl), len(sph)) == (1, 2, 1)
     np.testing.assert_array_equal(boxes[0].min_ned_m, [3.0, -6.5, -2.5])
     np.testing.assert_array_equal(boxes[0].max_ned_m, [5.0, -4.0, 0.0])
     assert (cyl[0].z_top_ned_m, cyl[0].z_bottom_ned_m) == (-12.0, 0.0)
