@@ -38,10 +38,9 @@ class Issue:
     value: Any = _MISSING
 
     def render(self) -> str:
-        where = self.path or "(top level)"
         if self.value is _MISSING:
-            return f"{where}: {self.message}"
-        return f"{where} = {show_value(self.value)}: {self.message}"
+            return f"{self.path}: {self.message}" if self.path else self.message
+        return f"{self.path or 'value'} = {show_value(self.value)}: {self.message}"
 
 
 def show_value(value: Any, limit: int = 60) -> str:
