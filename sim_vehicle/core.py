@@ -172,7 +172,7 @@ class VehicleBank:
         x = self.state.data
         cmd = self.omega_cmd_rad_s
         x_new = rk4_step(lambda s: self.model.derivative(s, cmd), x, dt_s)
-        self.resting = apply_ground_contact(x_new, self.ground_z_m, self.model)
+        self.resting = apply_ground_contact(x_new, x, self.ground_z_m, self.model)
         self.acc_m_s2 = (x_new[:, S.VEL] - x[:, S.VEL]) / dt_s
         self.state.data = x_new
 

@@ -22,34 +22,18 @@ import numpy as np
 _FLIP = np.array([1.0, -1.0, -1.0])
 
 
-def vec_ned_to_nwu(v_ned: np.ndarray) -> np.ndarray:
-    """Position, velocity or acceleration (..., 3): NED -> NWU (same units)."""
-    return np.asarray(v_ned, dtype=float) * _FLIP
+def flip_ned_nwu(v: np.ndarray) -> np.ndarray:
+    """Apply T = diag(1, -1, -1) on the last axis (..., 3); T is its own inverse."""
+    return np.asarray(v, dtype=float) * _FLIP
 
 
-def vec_nwu_to_ned(v_nwu: np.ndarray) -> np.ndarray:
-    """Position, velocity or acceleration (..., 3): NWU -> NED (same units)."""
-    return np.asarray(v_nwu, dtype=float) * _FLIP
-
-
-def rates_frd_to_flu(w_frd: np.ndarray) -> np.ndarray:
-    """Body angular rates (..., 3) [rad/s]: FRD (p, q, r) -> FLU."""
-    return np.asarray(w_frd, dtype=float) * _FLIP
-
-
-def rates_flu_to_frd(w_flu: np.ndarray) -> np.ndarray:
-    """Body angular rates (..., 3) [rad/s]: FLU -> FRD (p, q, r)."""
-    return np.asarray(w_flu, dtype=float) * _FLIP
-
-
-def euler_ned_to_nwu(euler_ned: np.ndarray) -> np.ndarray:
-    """Euler ZYX angles (..., 3) as (roll, pitch, yaw) [rad] of R_ned_frd -> of R_nwu_flu."""
-    return np.asarray(euler_ned, dtype=float) * _FLIP
-
-
-def euler_nwu_to_ned(euler_nwu: np.ndarray) -> np.ndarray:
-    """Euler ZYX angles (..., 3) as (roll, pitch, yaw) [rad] of R_nwu_flu -> of R_ned_frd."""
-    return np.asarray(euler_nwu, dtype=float) * _FLIP
+# Every vector conversion is the same map T; the names say what is being converted.
+vec_ned_to_nwu = flip_ned_nwu  # position [m], velocity [m/s], acceleration [m/s^2]
+vec_nwu_to_ned = flip_ned_nwu
+rates_frd_to_flu = flip_ned_nwu  # body rates (p, q, r) [rad/s]
+rates_flu_to_frd = flip_ned_nwu
+euler_ned_to_nwu = flip_ned_nwu  # ZYX (roll, pitch, yaw) [rad] -> (roll, -pitch, -yaw)
+euler_nwu_to_ned = flip_ned_nwu
 
 
 def yaw_ned_to_nwu(yaw_ned_rad: float | np.ndarray) -> float | np.ndarray:

@@ -19,8 +19,13 @@ from sim_vehicle.dynamics.state import StateIndex as S
 CONTACT_TOLERANCE_M = 1e-6
 
 
-def apply_ground_contact(x: np.ndarray, ground_z_m: np.ndarray, model: QuadModel) -> np.ndarray:
-    """Project states (K, SIZE) in place onto the half-space above the ground; return resting."""
+def apply_ground_contact(x: np.ndarray, x_before: np.ndarray, ground_z_m: np.ndarray,
+                         model: QuadModel) -> np.ndarray:
+    """Project states x (K, SIZE) in place onto the half-space above the ground.
+
+    ``x_before`` is the state at the start of the step: a resting vehicle keeps its horizontal
+    position and yaw from it exactly (no creep from round-off). Returns the resting mask (K,).
+    """
     z = x[:, S.POS][:, S.Z]
     touching = z <= ground_z_m + CONTACT_TOLERANCE_M
     if not touching.any():
@@ -35,6 +40,9 @@ def apply_ground_contact(x: np.ndarray, ground_z_m: np.ndarray, model: QuadModel
     x[idx, S.VEL.start + S.Z] = np.maximum(vz, 0.0)
     rest = np.flatnonzero(resting)
     if rest.size:
+        x[rest, S.POS.start + S.X] = x_before[rest, S.POS.start + S.X]
+        x[rest, S.POS.start + S.Y] = x_before[rest, S.POS.start + S.Y]
+        x[rest, S.ATT.start + S.YAW] = x_before[rest, S.ATT.start + S.YAW]
         x[rest, S.VEL] = 0.0
         x[rest, S.ATT.start + S.ROLL] = 0.0
         x[rest, S.ATT.start + S.PITCH] = 0.0
