@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {}
 # `gcs bench NAME` -> (module, one-line help). Benchmarks print JSON on stdout.
 BENCHES: dict[str, tuple[str, str]] = {
     "sim": ("gcs.bench.sim", "physics/control step cost, single and batched; real-time capacity"),
+    "global": ("gcs.bench.global_planning", "Table I (A*, RRT*, M-RRT*...) and Fig 9 sweep"),
 }
 
 

@@ -1,0 +1,253 @@
+"""`gcs bench global`: the seed paper's Table I side by side, and the Fig 9 trade-off.
+
+Map ("paper-sized", like Table I's 7.27 m A* path): a 9 × 6 × 4 m volume (N −1…8, E −3…3,
+heights 0…4 m) with six trees (vertical cylinders, radius 0.3 m, 3.5 m tall, so nothing flies
+over them), start 1.5 m up at N 0, goal 7 m north of it; the straight line is blocked by a
+tree. Clearance 0.40 m (vehicle radius 0.25 m + margin 0.15 m, the scenario defaults).
+
+Per planner and seed: plan, verify the path with the continuous segment check, then
+time-parametrise it with the same function for every planner (vmax 2 m/s, amax 2 m/s²) and
+fly it through sim_vehicle's dynamics + PID in-process (``gcs.bench.energy``); energy is
+∫ Σ k_τ ω³ dt. Energy is normalised to the median of RRT* = 1, as the paper does; times are
+also given as ratios to RRT* measured in the same run. A* is deterministic: it is timed on
+every seed and flown once. JSON on stdout; ``--out`` also writes it to a file; ``--png-dir``
+writes the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from gcs.bench.global_ompl import ompl_available, seed_ompl, solve_ompl_rrtstar
+from gcs.global_planning.catalog import LABELS, make_planner
+from gcs.global_planning.problem import PlanningProblem, PlanResult
+from gcs.global_planning.timing import time_parametrize
+from gcs.global_planning.validity import ValidityChecker
+from gcs.model.geometry import Cylinder
+from gcs.model.trajectory import Trajectory
+from gcs.model.world import Bounds, World
+
+TREES_NE_M = ((2.0, 0.2), (3.5, -0.5), (5.0, 0.3), (3.3, 1.5), (5.4, -1.6), (1.6, -1.7))
+TREE_RADIUS_M = 0.3
+TREE_HEIGHT_M = 3.5
+CLEARANCE_M = 0.40
+VMAX_M_S = 2.0
+AMAX_M_S2 = 2.0
+PAPER_TABLE1 = {  # seed paper, Table I (500 iterations for the RRT methods)
+    "astar": {"time_s": 9.13, "path_length_m": 7.27, "energy_norm": 0.9070},
+    "rrt": {"time_s": 37.72, "path_length_m": 13.93, "energy_norm": 1.0},
+    "mrrt": {"time_s": 36.27, "path_length_m": 7.50, "energy_norm": 0.9515},
+}
+TABLE_PLANNERS = ("astar", "astar-smooth", "rrt", "mrrt")
+
+
+def paper_problem() -> PlanningProblem:
+    """The Table I map and query (local NED, metres)."""
+    trees = tuple(Cylinder(np.array(c), TREE_RADIUS_M, z_top_ned_m=-TREE_HEIGHT_M)
+                  for c in TREES_NE_M)
+    world = World(Bounds(np.array([-1.0, -3.0, -4.0]), np.array([8.0, 3.0, 0.0])), trees)
+    return PlanningProblem(world, start_ned_m=[0.0, 0.0, -1.5], goal_ned_m=[7.0, 0.0, -1.5],
+                           clearance_m=CLEARANCE_M, time_limit_s=120.0)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seeds", type=int, default=20, help="seeds per planner (≥ 20)")
+    parser.add_argument("--iterations", type=int, default=500, help="RRT* iterations")
+    parser.add_argument("--sweep", default="100,200,500,1000,2000",
+                        help="RRT*/M-RRT* iteration counts for the trade-off ('' = none)")
+    parser.add_argument("--sweep-seeds", type=int, default=10)
+    parser.add_argument("--astar-resolutions", default="0.5,0.25,0.1",
+                        help="A* voxel sizes (m) for the trade-off")
+    parser.add_argument("--no-energy", action="store_true", help="skip the simulated flights")
+    parser.add_argument("--no-ompl", action="store_true", help="skip the OMPL RRT* peer")
+    parser.add_argument("--json", action="store_true", help="JSON on stdout (the default)")
+    parser.add_argument("--out", type=Path, help="also write the JSON here")
+    parser.add_argument("--png-dir", type=Path, help="write the figures into this folder")
+
+
+def parametrise(path_ned_m: np.ndarray, checker: ValidityChecker) -> Trajectory:
+    """The one time parametrisation used for every planner (vmax, amax; blends checked)."""
+    return time_parametrize(path_ned_m, VMAX_M_S, AMAX_M_S2, checker=checker)
+
+
+def _pct(values: list[float]) -> dict[str, float | None]:
+    if not values:
+        return {"median": None, "p99": None, "min": None, "max": None}
+    a = np.asarray(values, float)
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
+            "min": float(a.min()), "max": float(a.max())}
+
+
+def run_planner(name: str, problem: PlanningProblem, seeds: int, checker: ValidityChecker,
+                **params) -> list[PlanResult]:
+    """One untimed warm-up solve (numba compilation, imports), then ``seeds`` solves, each
+    with a fresh planner so A* rebuilds its grid every time."""
+    def once(seed: int) -> PlanResult:
+        if name == "ompl-rrt":
+            return solve_ompl_rrtstar(problem, seed=seed, **params)
+        return make_planner(name, **params).solve(problem, seed)
+
+    once(seeds)
+    return [once(seed) for seed in range(seeds)]
+
+
+def _fly(path: np.ndarray, checker: ValidityChecker) -> dict:
+    from gcs.bench.energy import fly_energy
+
+    f = fly_energy(parametrise(path, checker))
+    return {"energy_j": f.energy_j, "duration_s": f.duration_s,
+            "mean_power_w": f.mean_power_w, "max_tracking_error_m": f.max_tracking_error_m}
+
+
+def table_row(name: str, results: list[PlanResult], checker: ValidityChecker,
+              energy: bool, deterministic: bool) -> dict:
+    ok = [r for r in results if r.solved and checker.path_valid(r.path_ned_m)]
+    row = {
+        "planner": name, "label": LABELS.get(name, "OMPL RRT*"), "runs": len(results),
+        "success_rate": len(ok) / len(results),
+        "statuses": sorted({r.status.value for r in results}),
+        "time_s": _pct([r.stats.time_s for r in results]),
+        "path_length_m": _pct([r.cost_m for r in ok]),
+        "nodes": _pct([float(r.stats.nodes) for r in results]),
+    }
+    if energy and ok:
+        flights = []
+        cache: dict[bytes, dict] = {}
+        for r in (ok[:1] if deterministic else ok):
+            key = r.path_ned_m.tobytes()
+            cache[key] = cache.get(key) or _fly(r.path_ned_m, checker)
+            flights.append(cache[key])
+        row["flights"] = len(cache)
+        for k in ("energy_j", "duration_s", "mean_power_w", "max_tracking_error_m"):
+            row[k] = _pct([f[k] for f in flights])
+    return row
+
+
+def normalise(rows: list[dict]) -> None:
+    """Add energy_norm and time_ratio (median / RRT*'s median) in place."""
+    ref = next((r for r in rows if r["planner"] == "rrt"), None)
+    for r in rows:
+        if ref is None:
+            break
+        r["time_ratio_to_rrt"] = r["time_s"]["median"] / ref["time_s"]["median"]
+        if "energy_j" in r and "energy_j" in ref:
+            r["energy_norm"] = r["energy_j"]["median"] / ref["energy_j"]["median"]
+
+
+def orderings(rows: list[dict]) -> dict:
+    keys = {"time": lambda r: r["time_s"]["median"],
+            "path_length": lambda r: r["path_length_m"]["median"],
+            "energy": lambda r: r.get("energy_norm")}
+    out = {}
+    for what, key in keys.items():
+        have = [r for r in rows if r["planner"] in PAPER_TABLE1 and key(r) is not None]
+        out[what] = [r["planner"] for r in sorted(have, key=key)]
+    paper = {"time": ["astar", "mrrt", "rrt"], "path_length": ["astar", "mrrt", "rrt"],
+             "energy": ["astar", "mrrt", "rrt"]}
+    return {"measured": out, "paper": paper}
+
+
+def sweep(problem: PlanningProblem, checker: ValidityChecker, iterations: list[int],
+          seeds: int, resolutions: list[float]) -> dict[str, list[dict]]:
+    out: dict[str, list[dict]] = {}
+    for name in ("rrt", "mrrt"):
+        out[name] = []
+        for it in iterations:
+            res = run_planner(name, problem, seeds, checker, iterations=it)
+            row = table_row(name, res, checker, energy=False, deterministic=False)
+            out[name].append({"iterations": it, "time_s": row["time_s"]["median"],
+                              "path_length_m": row["path_length_m"]["median"],
+                              "success_rate": row["success_rate"]})
+    for name in ("astar", "astar-smooth"):
+        out[name] = []
+        for res_m in resolutions:
+            res = run_planner(name, problem, 3, checker, resolution_m=res_m)
+            row = table_row(name, res, checker, energy=False, deterministic=True)
+            out[name].append({"resolution_m": res_m, "time_s": row["time_s"]["median"],
+                              "path_length_m": row["path_length_m"]["median"],
+                              "success_rate": row["success_rate"]})
+    return out
+
+
+def _figures(png_dir: Path, problem: PlanningProblem, rows: list[dict], sweeps: dict,
+             sample_paths: dict[str, np.ndarray]) -> list[str]:
+    from gcs.bench.global_plots import plot_table1
+    from gcs.global_planning.plot import plot_plan, plot_tradeoff
+
+    png_dir.mkdir(parents=True, exist_ok=True)
+    files = [plot_table1(png_dir / "global_table1.png", rows, PAPER_TABLE1)]
+    files.append(plot_plan(png_dir / "global_paths.png", problem.world, problem.start_ned_m,
+                           problem.goal_ned_m, sample_paths,
+                           title="Table I map, seed 0 (RRT*/M-RRT*: 500 iterations)"))
+    series = {}
+    for name, pts in sweeps.items():
+        tag = "iterations" if name in ("rrt", "mrrt") else "resolution_m"
+        series[LABELS[name]] = [(p["time_s"], p["path_length_m"],
+                                 f"{p[tag]:g}" + ("" if tag == "iterations" else " m"))
+                                for p in pts if p["path_length_m"] is not None]
+    files.append(plot_tradeoff(png_dir / "global_tradeoff.png", series,
+                               title="Planning time vs path length (medians)",
+                               straight_line_m=problem.straight_line_m))
+    return [str(f) for f in files]
+
+
+def run(args: argparse.Namespace) -> int:
+    problem = paper_problem()
+    checker = ValidityChecker(problem.world, problem.clearance_m)
+    energy = not args.no_energy
+    rows, samples, notes = [], {}, {}
+    for name in TABLE_PLANNERS:
+        params = {"iterations": args.iterations} if name in ("rrt", "mrrt") else {}
+        try:
+            results = run_planner(name, problem, args.seeds, checker, **params)
+        except (ImportError, AttributeError) as exc:  # a planner module not merged yet
+            notes[name] = f"unavailable: {exc}"
+            continue
+        rows.append(table_row(name, results, checker, energy, name.startswith("astar")))
+        if results[0].solved:
+            samples[LABELS[name]] = results[0].path_ned_m
+    reason = "skipped (--no-ompl)" if args.no_ompl else ompl_available()
+    if reason is None:
+        seed_ompl(1)
+        results = run_planner("ompl-rrt", problem, args.seeds, checker,
+                              iterations=args.iterations, step_m=1.0, goal_bias=0.05,
+                              goal_connect_m=1.0)
+        rows.append(table_row("ompl-rrt", results, checker, energy, False))
+    else:
+        notes["ompl-rrt"] = reason
+    normalise(rows)
+    iters = [int(x) for x in args.sweep.split(",") if x.strip()]
+    resolutions = [float(x) for x in args.astar_resolutions.split(",") if x.strip()]
+    sweeps = sweep(problem, checker, iters, args.sweep_seeds, resolutions) if iters else {}
+    out = {
+        "bench": "global",
+        "map": {"bounds_min_ned_m": problem.world.bounds.min_ned_m.tolist(),
+                "bounds_max_ned_m": problem.world.bounds.max_ned_m.tolist(),
+                "trees_ne_m": [list(t) for t in TREES_NE_M], "tree_radius_m": TREE_RADIUS_M,
+                "tree_height_m": TREE_HEIGHT_M, "start_ned_m": problem.start_ned_m.tolist(),
+                "goal_ned_m": problem.goal_ned_m.tolist(),
+                "straight_line_m": problem.straight_line_m, "clearance_m": CLEARANCE_M},
+        "config": {"seeds": args.seeds, "rrt_iterations": args.iterations,
+                   "vmax_m_s": VMAX_M_S, "amax_m_s2": AMAX_M_S2, "energy": energy,
+                   "rrt_params": make_planner("rrt").describe(),
+                   "astar_params": make_planner("astar").describe() if "astar" not in notes
+                   else None},
+        "table1": rows, "paper_table1": PAPER_TABLE1, "ordering": orderings(rows),
+        "sweep": sweeps, "notes": notes,
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+    }
+    if args.png_dir is not None:
+        out["figures"] = _figures(args.png_dir, problem, rows, sweeps, samples)
+    text = json.dumps(out, indent=2)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+    sys.stdout.write(text + "\n")
+    return 0
