@@ -64,7 +64,7 @@ def check_clear(points_ned_m: np.ndarray, obstacles: Sequence[tuple[str, Shape]]
         bad += [(float(dist[i]), int(i), opath) for i in np.nonzero(dist < radius_m - _EPS)[0]]
     bad.sort()
     for dist, i, opath in bad[:MAX_REPORTED]:
-        inside = "inside" if dist < 0 else f"{dist:.3f} m from"
+        inside = "inside or touching" if dist <= 0 else f"{dist:.3f} m from"
         issues.append(Issue(path, f"{label(i)} is {inside} {opath} (needs ≥ the vehicle "
                                   f"radius {radius_m:g} m of clearance)"))
     _more(len(bad), path, "points too close to obstacles", issues)

@@ -45,9 +45,9 @@ def test_hello4_heights_become_ned_down(hello4):
 
 
 def test_hello4_formation_slots_in_the_plane(hello4):
-    sq = hello4.formation("square")
+    arch = hello4.formation("arch")
     np.testing.assert_array_equal(
-        sq.slots_ned_m, [[6, -1, -2.5], [6, 1, -2.5], [6, -1, -4.5], [6, 1, -4.5]])
+        arch.slots_ned_m, [[6, -1.5, -3], [6, 1.5, -3], [6, -0.5, -4], [6, 0.5, -4]])
     wp = hello4.waypoint_set("beyond")
     np.testing.assert_array_equal(wp.positions_ned_m[3], [14, 1, -3])
 
