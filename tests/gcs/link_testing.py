@@ -1,0 +1,77 @@
+"""Test helpers for the link tests: a raw pymavlink UDP peer (a plain socket that packs and
+parses with pymavlink, nothing of gcs.link) and an asyncio runner with a hard time limit."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+
+from gcs.link.mavlink_env import mavlink
+
+
+def run(coro, timeout_s: float = 10.0):
+    """Run ``coro`` on a fresh event loop, failing after ``timeout_s``."""
+    return asyncio.run(asyncio.wait_for(coro, timeout_s))
+
+
+class RawPeer:
+    """A UDP endpoint speaking MAVLink as ``sysid``/``compid`` through bare pymavlink."""
+
+    def __init__(self, sysid: int, compid: int = 1, bind_port: int = 0) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", bind_port))
+        self.sock.setblocking(False)
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.inbox: list[mavlink.MAVLink_message] = []
+        self.sources: list[tuple[str, int]] = []
+
+    @property
+    def port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return bytes(buf)
+
+    def send(self, msg: mavlink.MAVLink_message, to: tuple[str, int]) -> None:
+        self.sock.sendto(self.pack(msg), to)
+
+    def heartbeat(self, to: tuple[str, int], autopilot: int = mavlink.MAV_AUTOPILOT_PX4,
+                  base_mode: int = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                  custom_mode: int = 0) -> None:
+        self.send(mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_QUADROTOR, autopilot, base_mode, custom_mode,
+            mavlink.MAV_STATE_STANDBY, 3), to)
+
+    def drain(self) -> list[mavlink.MAVLink_message]:
+        """Everything that arrived so far (non-blocking), appended to ``inbox`` too."""
+        got = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except BlockingIOError:
+                break
+            for m in self.parser.parse_buffer(data) or []:
+                got.append(m)
+                self.sources.append(addr)
+        self.inbox.extend(got)
+        return got
+
+    async def wait_for(self, msg_type: str, timeout_s: float = 2.0, count: int = 1):
+        """Wait until ``count`` messages of ``msg_type`` have arrived; returns them."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        while True:
+            self.drain()
+            found = [m for m in self.inbox if m.get_type() == msg_type]
+            if len(found) >= count:
+                return found
+            if loop.time() > deadline:
+                raise TimeoutError(f"peer: {msg_type} x{count} not received in {timeout_s} s")
+            await asyncio.sleep(0.005)
+
+    def close(self) -> None:
+        self.sock.close()
