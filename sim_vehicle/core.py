@@ -163,12 +163,14 @@ class VehicleBank:
         dt_phys = 1.0 / self.physics_hz
         for n in range(self._n_physics, n_target):
             if self._n_control / self.control_hz <= n * dt_phys + 1e-12:
-                self._control()
+                self.control_step()
                 self._n_control = math.floor(n * dt_phys * self.control_hz + 1e-9) + 1
-            self._physics(dt_phys)
+            self.physics_step(dt_phys)
             self._n_physics = n + 1
 
-    def _physics(self, dt_s: float) -> None:
+    def physics_step(self, dt_s: float) -> None:
+        """One RK4 step of dt_s [s] for all vehicles, then ground contact (no scheduling and no
+        change of t_s: use :meth:`step`; public for benchmarks and tests)."""
         x = self.state.data
         cmd = self.omega_cmd_rad_s
         x_new = rk4_step(lambda s: self.model.derivative(s, cmd), x, dt_s)
@@ -176,7 +178,8 @@ class VehicleBank:
         self.acc_m_s2 = (x_new[:, S.VEL] - x[:, S.VEL]) / dt_s
         self.state.data = x_new
 
-    def _control(self) -> None:
+    def control_step(self) -> None:
+        """One control update for all vehicles (as :meth:`step` runs it at control_hz)."""
         state = self.state
         out = self.controller.update(state, self.acc_m_s2, self.target, self.limits,
                                      1.0 / self.control_hz)

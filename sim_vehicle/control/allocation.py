@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_vehicle.control.numeric import clamp
 from sim_vehicle.dynamics.propeller import mixer_matrix
 
 
@@ -53,13 +54,13 @@ class Allocator:
         d_hi *= rp_scale
         # U1 spreads evenly over the motors (col_u1 = 1/4 each).
         c_wanted = u[:, 0] * self._col_u1[0]
-        c = np.clip(c_wanted, f_min - d_lo, f_max - d_hi)
+        c = clamp(c_wanted, f_min - d_lo, f_max - d_hi)
         base = c[:, None] + d
         y = np.outer(u[:, 3], self._col_u4)
         with np.errstate(divide="ignore", invalid="ignore"):
             room = np.where(y > 0.0, (f_max - base) / y,
                             np.where(y < 0.0, (f_min - base) / y, np.inf))
-        yaw_scale = np.clip(room.min(axis=1), 0.0, 1.0)
-        f = np.clip(base + y * yaw_scale[:, None], f_min, f_max)
+        yaw_scale = clamp(room.min(axis=1), 0.0, 1.0)
+        f = clamp(base + y * yaw_scale[:, None], f_min, f_max)
         saturated = (rp_scale < 1.0) | (c != c_wanted) | (yaw_scale < 1.0)
         return Allocation(np.sqrt(f / self.k_f), saturated)

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_vehicle.control.numeric import clamp
+
 
 @dataclass
 class ThrustVector:
@@ -25,7 +27,7 @@ def thrust_vector(acc_sp_m_s2: np.ndarray, mass_kg: float, g_m_s2: float,
                   thrust_max_n: float) -> ThrustVector:
     """Force m (a + g e_z) with vertical priority, then tilt and total-thrust limits on xy."""
     fz_wanted = mass_kg * (acc_sp_m_s2[:, 2] + g_m_s2)
-    fz = np.clip(fz_wanted, thrust_min_n, thrust_max_n)
+    fz = clamp(fz_wanted, thrust_min_n, thrust_max_n)
     fxy = mass_kg * acc_sp_m_s2[:, :2]
     norm = np.hypot(fxy[:, 0], fxy[:, 1])
     room = np.sqrt(np.maximum(thrust_max_n**2 - fz**2, 0.0))
@@ -48,7 +50,7 @@ def attitude_from_thrust(force_n: np.ndarray, yaw_sp_rad: np.ndarray) -> np.ndar
     cy, sy = np.cos(yaw_sp_rad), np.sin(yaw_sp_rad)
     bx = cy * b3[:, 0] + sy * b3[:, 1]
     by = -sy * b3[:, 0] + cy * b3[:, 1]
-    roll = np.arcsin(np.clip(-by, -1.0, 1.0))
+    roll = np.arcsin(clamp(-by, -1.0, 1.0))
     pitch = np.arctan2(bx, b3[:, 2])
     return np.stack([roll, pitch], axis=1)
 
@@ -62,7 +64,7 @@ def collective_thrust(force_n: np.ndarray, att_rad: np.ndarray, thrust_min_n: fl
     b3y = cphi * stheta * spsi - sphi * cpsi
     b3z = cphi * ctheta
     u1 = force_n[:, 0] * b3x + force_n[:, 1] * b3y + force_n[:, 2] * b3z
-    return np.clip(u1, thrust_min_n, thrust_max_n)
+    return clamp(u1, thrust_min_n, thrust_max_n)
 
 
 def wrap_pi(angle_rad: np.ndarray) -> np.ndarray:
@@ -77,7 +79,7 @@ def euler_rate_setpoint(att_rad: np.ndarray, att_sp_rad: np.ndarray, yaw_rate_ff
     err[:, 2] = wrap_pi(err[:, 2])
     rate = kp_1_s * err
     rate[:, 2] += yaw_rate_ff_rad_s
-    return np.clip(rate, -rate_max_rad_s, rate_max_rad_s)
+    return clamp(rate, -rate_max_rad_s, rate_max_rad_s)
 
 
 def torque_inputs(rate_rad_s: np.ndarray, ang_acc_sp_rad_s2: np.ndarray,

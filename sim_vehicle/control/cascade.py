@@ -17,6 +17,7 @@ import numpy as np
 
 from sim_vehicle.control import attitude, position
 from sim_vehicle.control.allocation import Allocator
+from sim_vehicle.control.numeric import clamp, nan_to_zero
 from sim_vehicle.dynamics.state import QuadState
 from sim_vehicle.params import AirframeParams
 
@@ -113,11 +114,11 @@ class CascadeController:
         freeze[:, 2] = (thrust.z_at_max & (vel_err[:, 2] > 0.0)) | (
             thrust.z_at_min & (vel_err[:, 2] < 0.0))
         self.vel_integral += np.where(freeze, 0.0, self.vel_i * vel_err * dt_s)
-        np.clip(self.vel_integral, -gains.vel_i_max_m_s2, gains.vel_i_max_m_s2,
-                out=self.vel_integral)
+        self.vel_integral = clamp(self.vel_integral, -gains.vel_i_max_m_s2,
+                                  gains.vel_i_max_m_s2)
         # Yaw setpoint: absolute yaw, else integrate the yaw rate, else hold.
         has_yaw = ~np.isnan(target.yaw_rad)
-        yaw_rate_ff = np.nan_to_num(target.yaw_rate_rad_s)
+        yaw_rate_ff = nan_to_zero(target.yaw_rate_rad_s)
         self.yaw_sp_rad = np.where(
             has_yaw, target.yaw_rad, attitude.wrap_pi(self.yaw_sp_rad + yaw_rate_ff * dt_s))
         # Thrust direction + yaw -> attitude setpoint (differential flatness).
@@ -136,6 +137,6 @@ class CascadeController:
         alloc = self.allocator.allocate(u)
         self.rate_integral += np.where(alloc.saturated[:, None], 0.0,
                                        self.rate_i * rate_err * dt_s)
-        np.clip(self.rate_integral, -gains.rate_i_max_rad_s2, gains.rate_i_max_rad_s2,
-                out=self.rate_integral)
+        self.rate_integral = clamp(self.rate_integral, -gains.rate_i_max_rad_s2,
+                                   gains.rate_i_max_rad_s2)
         return ControlOutput(alloc.omega_cmd_rad_s, acc_sp, acc_sp[:, 2] > 0.0)
