@@ -14,7 +14,9 @@ import sys
 from gcs.errors import UserError
 
 # name -> (module, one-line help)
-COMMANDS: dict[str, tuple[str, str]] = {}
+COMMANDS: dict[str, tuple[str, str]] = {
+    "plan": ("gcs.commands.plan", "plan one vehicle's global path: JSON + 3D/top-view PNG"),
+}
 
 # `gcs bench NAME` -> (module, one-line help). Benchmarks print JSON on stdout.
 BENCHES: dict[str, tuple[str, str]] = {

@@ -1,0 +1,1 @@
+"""`gcs` subcommands: each module has ``add_arguments(parser)`` and ``run(args) -> int``."""
