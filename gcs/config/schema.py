@@ -182,6 +182,8 @@ class ListOf(Node):
 
     @property
     def type_doc(self) -> str:
+        if self.min_len == self.max_len:
+            return f"array of {self.min_len} × {self.item.type_doc}"
         return f"array of {self.item.type_doc}"
 
     def check(self, value: Any, path: str, issues: list[Issue]) -> Any:
