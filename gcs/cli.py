@@ -15,6 +15,7 @@ from gcs.errors import UserError
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "check": ("gcs.config.command", "validate scenario files and print a summary of each"),
     "plan": ("gcs.commands.plan", "plan one vehicle's global path: JSON + 3D/top-view PNG"),
 }
 
