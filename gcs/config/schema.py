@@ -246,15 +246,13 @@ class Table(Node):
             elif spec.required:
                 issues.append(Issue(join(path, key), "required field is missing"))
                 bad = True
+            elif isinstance(spec.node, Table) and spec.default is None:
+                # An omitted optional table is an empty one: its own defaults apply.
+                out[key] = spec.node.check({}, join(path, key), issues)
+                bad = bad or out[key] is INVALID
             else:
-                out[key] = _default(spec)
+                out[key] = spec.default
         return INVALID if bad else out
-
-
-def _default(spec: Field) -> Any:
-    if isinstance(spec.node, Table) and spec.default is None:
-        return spec.node.check({}, "", [])
-    return spec.default
 
 
 @dataclass(frozen=True)

@@ -223,3 +223,26 @@ def test_bad_pattern_file(tmp_path, pattern, reason):
     assert_names(err, "formations[0].pattern", '"sq.csv"')
     assert "sq.csv" in str(err)
     assert reason in str(err)
+
+
+@pytest.mark.parametrize(("link", "urls", "sysids"), [
+    ({"first_instance": 8}, ["udpin:127.0.0.1:14548", "udpin:127.0.0.1:14549",
+                             "udpin:127.0.0.1:20010", "udpin:127.0.0.1:20011"], (9, 10, 11, 12)),
+    ({"scheme": "shared"}, ["udpin:0.0.0.0:14550"] * 4, (1, 2, 3, 4)),
+    ({"scheme": "explicit", "urls": ["udpin:127.0.0.1:1", "tcp:10.0.0.2:5760",
+                                     "/dev/ttyACM0:57600", "udpout:127.0.0.1:2"]},
+     ["udpin:127.0.0.1:1", "tcp:10.0.0.2:5760", "/dev/ttyACM0:57600", "udpout:127.0.0.1:2"],
+     (1, 2, 3, 4)),
+])
+def test_link_schemes(tmp_path, link, urls, sysids):
+    s = load_scenario(write(tmp_path, doc_with(fleet__link=link)))
+    assert list(s.fleet.urls) == urls
+    assert s.fleet.sysids == sysids
+    assert s.fleet.gcs_sysid == 255
+
+
+def test_explicit_sysids(tmp_path):
+    s = load_scenario(write(tmp_path, doc_with(fleet__sysids=[11, 12, 13, 14],
+                                               fleet__autopilot="ardupilot")))
+    assert s.fleet.sysids == (11, 12, 13, 14)
+    assert s.fleet.autopilot.value == "ardupilot"
