@@ -35,12 +35,13 @@ def _hovering_bank(starts_ned: list[list[float]]) -> VehicleBank:
 
 
 def _record(bank: VehicleBank, seconds: float, fields=("pos_ned_m",)) -> dict[str, np.ndarray]:
+    """Snapshots of every vehicle at each control period: the given fields, motors and tilt."""
     out = {f: [] for f in (*fields, "omega", "tilt")}
     for _ in range(round(seconds / CONTROL_DT)):
         bank.step(CONTROL_DT)
-        for f in fields:
-            out[f].append([getattr(bank.snapshot(i), f) for i in range(bank.count)])
         snaps = [bank.snapshot(i) for i in range(bank.count)]
+        for f in fields:
+            out[f].append([getattr(s, f) for s in snaps])
         out["omega"].append([s.motor_omega_rad_s for s in snaps])
         out["tilt"].append([math.acos(math.cos(s.roll_rad) * math.cos(s.pitch_rad))
                             for s in snaps])
