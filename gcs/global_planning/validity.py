@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from gcs.global_planning.problem import PlannerStatus, PlanningProblem, PlanResult, PlanStats
-from gcs.model.geometry import as_points
+from gcs.model.geometry import Box, Cylinder, Sphere, as_points
 from gcs.model.world import World
 
 _MAX_PIECES = 200_000  # bound on pieces alive at one bisection level (then: reject, conservative)
@@ -44,6 +44,7 @@ class ValidityChecker:
             self._hi = np.array([b[1] for b in boxes], float)
         else:
             self._lo = self._hi = np.empty((0, 3))
+        self._packed = _PackedShapes(self._shapes)
         self.point_evaluations = 0  # how many points were evaluated (for stats)
 
     # ------------------------------------------------------------------ points
@@ -79,9 +80,9 @@ class ValidityChecker:
             gap = np.maximum(np.maximum(self._lo - qhi, qlo - self._hi), 0.0)
             near = np.flatnonzero(np.linalg.norm(gap, axis=1) < cap)
         else:
-            near = range(len(self._shapes))
-        for k in near:
-            np.minimum(out, self._shapes[k].signed_distance(p), out=out)
+            near = np.arange(len(self._shapes))
+        if len(near):
+            self._packed.min_distance(p, near, out)
         return out
 
     def nearest_obstacle(self, point_ned_m: np.ndarray) -> tuple[int, float]:
@@ -182,6 +183,63 @@ class ValidityChecker:
         ts = np.linspace(0.0, 1.0, n)
         m = self.margin(a + ts[:, None] * (b - a))
         return float(m.min() - 0.5 * length / (n - 1))
+
+
+class _PackedShapes:
+    """All primitives of each kind in arrays, so one numpy expression evaluates the signed
+    distance of M points to P primitives (the same formulas as :mod:`gcs.model.geometry`)."""
+
+    _BLOCK = 1_000_000  # points × primitives per evaluation block (bounds memory)
+
+    def __init__(self, shapes: tuple) -> None:
+        kind = np.array([{Box: 0, Cylinder: 1, Sphere: 2}.get(type(s), 3) for s in shapes],
+                        np.int64)
+        self.kind = kind
+        self.shapes = shapes
+        n = len(shapes)
+        self.a = np.zeros((n, 3))  # box centre | cylinder (n, e, z mid) | sphere centre
+        self.b = np.zeros((n, 3))  # box half size | cylinder (radius, half height, -) | radius
+        for i, s in enumerate(shapes):
+            if kind[i] == 0:
+                self.a[i] = 0.5 * (s.min_ned_m + s.max_ned_m)
+                self.b[i] = 0.5 * (s.max_ned_m - s.min_ned_m)
+            elif kind[i] == 1:
+                self.a[i] = [*s.centre_ne_m, 0.5 * (s.z_bottom_ned_m + s.z_top_ned_m)]
+                self.b[i] = [s.radius_m, 0.5 * (s.z_bottom_ned_m - s.z_top_ned_m), 0.0]
+            elif kind[i] == 2:
+                self.a[i] = s.centre_ned_m
+                self.b[i, 0] = s.radius_m
+
+    def min_distance(self, p: np.ndarray, which: np.ndarray, out: np.ndarray) -> None:
+        """``out = min(out, signed distance to each primitive in which)`` for (M, 3) p."""
+        for k, fn in ((0, self._box), (1, self._cylinder), (2, self._sphere)):
+            sel = which[self.kind[which] == k]
+            if len(sel) == 0:
+                continue
+            step = max(1, self._BLOCK // len(sel))
+            for lo in range(0, len(p), step):
+                block = p[lo:lo + step, None, :]
+                d = fn(block, self.a[sel][None], self.b[sel][None]).min(axis=1)
+                np.minimum(out[lo:lo + step], d, out=out[lo:lo + step])
+        for i in which[self.kind[which] == 3]:  # a shape kind without a packed formula
+            np.minimum(out, self.shapes[i].signed_distance(p), out=out)
+
+    @staticmethod
+    def _box(p, centre, half):
+        q = np.abs(p - centre) - half
+        outside = np.sqrt((np.maximum(q, 0.0) ** 2).sum(axis=2))
+        return outside + np.minimum(q.max(axis=2), 0.0)
+
+    @staticmethod
+    def _cylinder(p, a, b):
+        radial = np.sqrt(((p[..., :2] - a[..., :2]) ** 2).sum(axis=2)) - b[..., 0]
+        axial = np.abs(p[..., 2] - a[..., 2]) - b[..., 1]
+        outside = np.sqrt(np.maximum(radial, 0.0) ** 2 + np.maximum(axial, 0.0) ** 2)
+        return outside + np.minimum(np.maximum(radial, axial), 0.0)
+
+    @staticmethod
+    def _sphere(p, a, b):
+        return np.sqrt(((p - a) ** 2).sum(axis=2)) - b[..., 0]
 
 
 def check_endpoints(problem: PlanningProblem, checker: ValidityChecker,

@@ -135,9 +135,9 @@ def test_planner_path_keeps_exact_clearance_on_every_segment():
     np.testing.assert_allclose(res.path_ned_m[-1], problem.goal_ned_m)
     chk = ValidityChecker(FOREST, 0.35)
     assert chk.segments_valid(res.path_ned_m[:-1], res.path_ned_m[1:]).all()
-    worst = min(chk.segment_min_margin(a, b, 2e-3)
-                for a, b in zip(res.path_ned_m[:-1], res.path_ned_m[1:], strict=True))
-    assert worst >= 0.0
+    for a, b in zip(res.path_ned_m[:-1], res.path_ned_m[1:], strict=True):
+        n = int(np.linalg.norm(b - a) / 5e-4) + 2  # exact margins at 0.5 mm spacing
+        assert chk.margin(a + np.linspace(0, 1, n)[:, None] * (b - a)).min() >= 0.0
     assert res.cost_m >= problem.straight_line_m
     assert res.stats.expansions > 0
     again = planner.solve(problem)
