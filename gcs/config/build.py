@@ -36,6 +36,8 @@ from gcs.config.types import (
 from gcs.model.geometry import Box, Cylinder, Sphere
 from gcs.model.world import Bounds, MovingObstacle, PathMode
 
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_SHARED_URL = "udpin:0.0.0.0:14550"
 GRID_KEYS = ("rows", "cols", "spacing_m", "spacing_n_m", "spacing_e_m", "origin_ne_m")
 
 
@@ -81,71 +83,92 @@ def _per_vehicle_list(value: list | None, count: int, path: str, what: str,
     return True
 
 
-def build_fleet(d: dict[str, Any], issues: list[Issue]) -> FleetSpec | None:
-    """The ``[fleet]`` table → :class:`FleetSpec`."""
-    count, spawn, link = d["count"], d["spawn"], d["link"]
-    n_before = len(issues)
-    spawn_ned: np.ndarray | None = None
+def _spawn(spawn: dict[str, Any], count: int, issues: list[Issue]) -> np.ndarray | None:
+    """(count, 3) NED spawn points of ``[fleet.spawn]``."""
     if spawn["layout"] == "grid":
         _only_with(spawn, ("points_neh_m",), "fleet.spawn", 'with layout = "list"', issues)
         ne = _grid(spawn, count, "fleet.spawn", issues)
-        if ne is not None:
-            spawn_ned = np.column_stack([ne, np.full(count, height_to_down(spawn["height_m"]))])
-    else:
-        _only_with(spawn, GRID_KEYS, "fleet.spawn", 'with layout = "grid"', issues)
-        pts = spawn.get("points_neh_m")
-        if pts is None:
-            issues.append(Issue("fleet.spawn.points_neh_m", 'required with layout = "list"'))
-        elif _per_vehicle_list(pts, count, "fleet.spawn.points_neh_m", "point", issues):
-            spawn_ned = neh_to_ned(pts)
+        if ne is None:
+            return None
+        down = height_to_down(spawn.get("height_m") or 0.0)
+        return np.column_stack([ne, np.full(count, down)])
+    _only_with(spawn, (*GRID_KEYS, "height_m"), "fleet.spawn", 'with layout = "grid"', issues)
+    pts = spawn.get("points_neh_m")
+    if pts is None:
+        issues.append(Issue("fleet.spawn.points_neh_m", 'required with layout = "list"'))
+    elif _per_vehicle_list(pts, count, "fleet.spawn.points_neh_m", "point", issues):
+        return neh_to_ned(pts)
+    return None
 
-    instances = tuple(link["first_instance"] + k for k in range(count))
+
+def _urls(link: dict[str, Any], instances: tuple[int, ...], issues: list[Issue]) -> tuple[str, ...]:
+    """Per-vehicle pymavlink URLs of ``[fleet.link]``."""
     scheme = LinkScheme(link["scheme"])
-    urls: tuple[str, ...] = ()
+    for key, allowed in (("host", LinkScheme.PER_VEHICLE), ("shared_url", LinkScheme.SHARED),
+                         ("urls", LinkScheme.EXPLICIT)):
+        if scheme is not allowed:
+            _only_with(link, (key,), "fleet.link", f'with scheme = "{allowed.value}"', issues)
     if scheme is LinkScheme.PER_VEHICLE:
-        urls = tuple(per_vehicle_url(i, link["host"]) for i in instances)
-    elif scheme is LinkScheme.SHARED:
-        urls = (link["shared_url"],) * count
-    elif link.get("urls") is None:
-        issues.append(Issue("fleet.link.urls", 'required with scheme = "explicit"'))
-    elif _per_vehicle_list(link["urls"], count, "fleet.link.urls", "URL", issues):
-        urls = tuple(link["urls"])
-    if scheme is not LinkScheme.EXPLICIT:
-        _only_with(link, ("urls",), "fleet.link", 'with scheme = "explicit"', issues)
-    if scheme is LinkScheme.EXPLICIT:
-        checks = [(join("fleet.link.urls", k), u, u) for k, u in enumerate(urls)]
-    elif scheme is LinkScheme.SHARED:
-        checks = [("fleet.link.shared_url", link["shared_url"], link["shared_url"])]
-    else:
-        checks = [("fleet.link.host", link["host"], per_vehicle_url(instances[-1], link["host"]))]
-    for where, value, url in checks:
+        host = link.get("host") or DEFAULT_HOST
+        problem = url_problem(per_vehicle_url(instances[-1], host))
+        if problem:
+            issues.append(Issue("fleet.link.host", problem, host))
+        return tuple(per_vehicle_url(i, host) for i in instances)
+    if scheme is LinkScheme.SHARED:
+        url = link.get("shared_url") or DEFAULT_SHARED_URL
         problem = url_problem(url)
         if problem:
-            issues.append(Issue(where, problem, value))
-    if scheme is LinkScheme.EXPLICIT and len(set(urls)) != len(urls):
+            issues.append(Issue("fleet.link.shared_url", problem, url))
+        return (url,) * len(instances)
+    urls = link.get("urls")
+    if urls is None:
+        issues.append(Issue("fleet.link.urls", 'required with scheme = "explicit"'))
+        return ()
+    if not _per_vehicle_list(urls, len(instances), "fleet.link.urls", "URL", issues):
+        return ()
+    for k, url in enumerate(urls):
+        problem = url_problem(url)
+        if problem:
+            issues.append(Issue(join("fleet.link.urls", k), problem, url))
+    dup = [u for u in urls if urls.count(u) > 1]
+    if dup:
         issues.append(Issue("fleet.link.urls", "duplicate URL (one link per vehicle; use "
-                            'scheme = "shared" for one port carrying many vehicles)',
-                            next(u for u in urls if urls.count(u) > 1)))
+                            'scheme = "shared" for one port carrying many vehicles)', dup[0]))
+    return tuple(urls)
 
-    sysids = tuple(i + 1 for i in instances)
-    if _per_vehicle_list(d.get("sysids"), count, "fleet.sysids", "sysid", issues):
-        sysids = tuple(d["sysids"])
+
+def _sysids(d: dict[str, Any], instances: tuple[int, ...], issues: list[Issue]) -> tuple[int, ...]:
+    """Per-vehicle sysids: ``fleet.sysids`` or instance + 1; unique, 1..254, ≠ the GCS's."""
+    given = _per_vehicle_list(d.get("sysids"), len(instances), "fleet.sysids", "sysid", issues)
+    sysids = tuple(d["sysids"]) if given else tuple(i + 1 for i in instances)
+    gcs = d["link"]["gcs_sysid"]
     seen: dict[int, int] = {}
     for k, s in enumerate(sysids):
-        path = join("fleet.sysids", k) if d.get("sysids") else "fleet.link.first_instance"
+        path = join("fleet.sysids", k) if given else "fleet.link.first_instance"
         if s in seen:
             issues.append(Issue(path, f"sysid {s} of vehicle {k} repeats vehicle {seen[s]}'s", s))
         elif not 1 <= s <= 254:
             issues.append(Issue(path, f"vehicle {k} gets sysid {s}, outside 1..254", s))
-        elif s == link["gcs_sysid"]:
+        elif s == gcs:
             issues.append(Issue(path, f"sysid {s} of vehicle {k} is the ground station's "
                                 "(fleet.link.gcs_sysid)", s))
         seen.setdefault(s, k)
+    return sysids
+
+
+def build_fleet(d: dict[str, Any], issues: list[Issue]) -> FleetSpec | None:
+    """The ``[fleet]`` table → :class:`FleetSpec` (None, with issues, if it has problems)."""
+    n_before = len(issues)
+    count, link = d["count"], d["link"]
+    spawn_ned = _spawn(d["spawn"], count, issues)
+    instances = tuple(link["first_instance"] + k for k in range(count))
+    urls = _urls(link, instances, issues)
+    sysids = _sysids(d, instances, issues)
     if len(issues) > n_before or spawn_ned is None:
         return None
     return FleetSpec(count=count, spawn_ned_m=frozen_array(spawn_ned, (3,)), urls=urls,
                      sysids=sysids, instances=instances, autopilot=Autopilot(d["autopilot"]),
-                     scheme=scheme, gcs_sysid=link["gcs_sysid"])
+                     scheme=LinkScheme(link["scheme"]), gcs_sysid=link["gcs_sysid"])
 
 
 def build_bounds(d: dict[str, Any], issues: list[Issue]) -> Bounds | None:

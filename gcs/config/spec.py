@@ -42,7 +42,7 @@ _GRID = {
 SPAWN = Table({
     "layout": Field(Str(choices=("grid", "list")), "grid or explicit list", default="grid"),
     **_GRID,
-    "height_m": Field(_height, "spawn height above ground (grid)", default=0.0, unit="m"),
+    "height_m": Field(_height, "spawn height above ground (grid; default 0)", unit="m"),
     "points_neh_m": Field(ListOf(_NEH, min_len=1),
                           "explicit spawn points [north, east, height], one per vehicle",
                           unit="m"),
@@ -52,11 +52,11 @@ LINK = Table({
     "scheme": Field(Str(choices=LINK_SCHEMES),
                     "per_vehicle: instance i on udpin:127.0.0.1:(14540+i if i ≤ 9 else 20000+i); "
                     "shared: every vehicle on shared_url; explicit: urls", default="per_vehicle"),
-    "host": Field(Str(), "listen address of per-vehicle links", default="127.0.0.1"),
+    "host": Field(Str(), "listen address of per-vehicle links (default 127.0.0.1)"),
     "first_instance": Field(Num(integer=True, ge=0, le=9999),
                             "sim instance number of vehicle 0", default=0),
-    "shared_url": Field(Str(), "pymavlink URL of the shared link",
-                        default="udpin:0.0.0.0:14550"),
+    "shared_url": Field(Str(), "pymavlink URL of the shared link (default "
+                        "udpin:0.0.0.0:14550)"),
     "urls": Field(ListOf(Str(), min_len=1), "pymavlink URL per vehicle (explicit scheme)"),
     "gcs_sysid": Field(Num(integer=True, ge=1, le=255), "ground-station sysid", default=255),
 }, doc="how the ground station reaches the vehicles")
