@@ -1,0 +1,98 @@
+"""The UDP socket of one vehicle: bind (never shared), receive, parse, send to peers.
+
+The socket is bound without SO_REUSEADDR, so a second vehicle on the same port fails at start
+with a :class:`PortError` naming the port, instead of silently sharing it. Peers are the
+configured destinations (the API peer 14540+i, ``--gcs`` URLs) plus up to ``MAX_LEARNED``
+addresses that sent us valid MAVLink (as PX4 answers whoever talks to it). Replies to a request
+go to the requester only; telemetry and STATUSTEXT go to every peer.
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+
+from sim_vehicle.autopilot.autopilot import Autopilot
+from sim_vehicle.autopilot.ports import Peer, PortError
+
+MAX_LEARNED = 8
+MAX_DATAGRAMS_PER_READ = 256  # bounded work per wake-up
+DATAGRAM_BYTES = 2048
+
+
+class Endpoint:
+    """One vehicle's non-blocking UDP socket and its peers."""
+
+    def __init__(self, autopilot: Autopilot, bind: Peer, peers: list[Peer]) -> None:
+        self.autopilot = autopilot
+        self.peers: list[Peer] = list(dict.fromkeys(peers))
+        self._configured = set(self.peers)
+        self._learned: list[Peer] = []
+        self.send_errors = 0
+        self.datagrams_in = 0
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind(bind)
+        except OSError as exc:
+            sock.close()
+            instance = autopilot.config.instance
+            if exc.errno == errno.EADDRINUSE:
+                raise PortError(f"instance {instance}: UDP port {bind[1]} on {bind[0]} is "
+                                "already in use (another sim-vehicle or PX4 SITL?)") from exc
+            raise PortError(f"instance {instance}: cannot bind UDP {bind[0]}:{bind[1]}: "
+                            f"{exc.strerror}") from exc
+        sock.setblocking(False)
+        self.sock = sock
+
+    @property
+    def bound(self) -> Peer:
+        host, port = self.sock.getsockname()[:2]
+        return host, port
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def receive(self, t_s: float) -> int:
+        """Read every waiting datagram (bounded) and hand its messages to the autopilot."""
+        codec = self.autopilot.codec
+        n = 0
+        while n < MAX_DATAGRAMS_PER_READ:
+            try:
+                data, addr = self.sock.recvfrom(DATAGRAM_BYTES)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:  # ICMP from an earlier send; nothing to read
+                continue
+            n += 1
+            messages = codec.parse_datagram(data)
+            if messages:
+                self._learn((addr[0], addr[1]))
+            for msg in messages:
+                self.autopilot.handle(msg, (addr[0], addr[1]), t_s)
+        self.datagrams_in += n
+        return n
+
+    def _learn(self, addr: Peer) -> None:
+        if addr in self._configured or addr in self._learned:
+            return
+        if len(self._learned) >= MAX_LEARNED:
+            old = self._learned.pop(0)
+            self.peers.remove(old)
+        self._learned.append(addr)
+        self.peers.append(addr)
+
+    def flush(self) -> None:
+        """Send everything the autopilot queued."""
+        outbox = self.autopilot.outbox
+        if not outbox:
+            return
+        for frame, to in outbox:
+            for peer in (to,) if to is not None else self.peers:
+                try:
+                    self.sock.sendto(frame, peer)
+                except OSError:  # e.g. ECONNREFUSED after an ICMP, ENOBUFS: drop it, count it
+                    self.send_errors += 1
+        outbox.clear()
+
+    def close(self) -> None:
+        self.sock.close()

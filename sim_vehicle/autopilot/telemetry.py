@@ -1,0 +1,103 @@
+"""Which messages are due when: per-message intervals on simulated time.
+
+Default rates are PX4's ``mavlink start -m onboard`` (the API/offboard link,
+``src/modules/mavlink/mavlink_main.cpp``) or ``-m normal`` (a GCS link); SET_MESSAGE_INTERVAL
+changes one (interval in µs; -1 stops it; 0 restores the default). A stream that falls behind
+(the process was late) sends once and continues from now, it does not burst.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+
+from sim_vehicle.autopilot.mav import mavlink
+from sim_vehicle.autopilot.messages import BUILDERS
+
+M = mavlink
+
+
+class LinkMode(enum.Enum):
+    """PX4 MAVLink instance mode, choosing the default stream rates."""
+
+    ONBOARD = "onboard"
+    NORMAL = "normal"
+
+
+# Rates in Hz of simulated time.
+DEFAULT_RATES_HZ: dict[LinkMode, dict[int, float]] = {
+    LinkMode.ONBOARD: {
+        M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+        M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
+        M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+        M.MAVLINK_MSG_ID_ATTITUDE: 100.0,
+        M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
+        M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
+        M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+        M.MAVLINK_MSG_ID_ALTITUDE: 10.0,
+        M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+        M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+        M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 1.0,
+        M.MAVLINK_MSG_ID_VFR_HUD: 10.0,
+    },
+    LinkMode.NORMAL: {
+        M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+        M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+        M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+        M.MAVLINK_MSG_ID_ATTITUDE: 15.0,
+        M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0,
+        M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+        M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 1.5,
+        M.MAVLINK_MSG_ID_ALTITUDE: 1.0,
+        M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+        M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+        M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.1,
+        M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    },
+}
+
+# Message ids that can only be requested once (REQUEST_MESSAGE), never streamed.
+REQUEST_ONLY = frozenset({M.MAVLINK_MSG_ID_AUTOPILOT_VERSION})
+
+
+class TelemetryScheduler:
+    """Per-message interval [s] (None = off) and next due time, all on simulated time."""
+
+    def __init__(self, mode: LinkMode, t0_s: float) -> None:
+        self._defaults = {mid: 1.0 / hz for mid, hz in DEFAULT_RATES_HZ[mode].items()}
+        self._interval: dict[int, float | None] = dict(self._defaults)
+        self._next: dict[int, float] = {mid: t0_s for mid in self._interval}
+
+    def can_stream(self, msg_id: int) -> bool:
+        return msg_id in BUILDERS and msg_id not in REQUEST_ONLY
+
+    def interval_s(self, msg_id: int) -> float | None:
+        return self._interval.get(msg_id)
+
+    def set_interval_us(self, msg_id: int, interval_us: float, t_s: float) -> bool:
+        """SET_MESSAGE_INTERVAL; False when the message cannot be streamed or the value is bad."""
+        if not self.can_stream(msg_id) or not math.isfinite(interval_us):
+            return False
+        if interval_us < 0:
+            self._interval[msg_id] = None
+        elif interval_us == 0:
+            self._interval[msg_id] = self._defaults.get(msg_id)
+        else:
+            self._interval[msg_id] = interval_us * 1e-6
+        self._next[msg_id] = t_s
+        return True
+
+    def due(self, t_s: float) -> list[int]:
+        """Ids to send now; advances each stream's next time."""
+        out = []
+        for mid, interval in self._interval.items():
+            if interval is None or self._next[mid] > t_s:
+                continue
+            out.append(mid)
+            nxt = self._next[mid] + interval
+            self._next[mid] = nxt if nxt > t_s else t_s + interval
+        return out
