@@ -13,7 +13,7 @@ are byte streams and keep their partial frames.
 
 URLs (pymavlink-style): ``udpin:HOST:PORT`` (bind, learn peers; ``udp:`` is the same),
 ``udpout:HOST:PORT`` (send to a fixed peer), ``tcp:HOST:PORT``, ``/dev/ttyACM0:57600`` or
-``serial:/dev/ttyACM0:57600``.
+``serial:/dev/ttyACM0:57600``. Port 0 binds an ephemeral port (see ``UdpTransport.local_address``).
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ def parse_url(url: str) -> ConnectionSpec:
     head, _, rest = text.partition(":")
     if head in ("udp", "udpin", "udpout", "tcp"):
         host, _, port_text = rest.rpartition(":")
-        if not host or not port_text.isdigit() or not 0 < int(port_text) < 65536:
+        if not host or not port_text.isdigit() or not 0 <= int(port_text) < 65536:
             raise UserError(f"connection URL {url!r}: expected {head}:HOST:PORT")
         scheme = {"udp": Scheme.UDPIN, "udpin": Scheme.UDPIN, "udpout": Scheme.UDPOUT,
                   "tcp": Scheme.TCP}[head]

@@ -1,0 +1,224 @@
+"""The setpoint stream over loopback UDP to a raw pymavlink peer: sampling at send time
+(oracle: Trajectory.sample), hold on expiry, refusal of bad values, frames, rate limits."""
+
+import asyncio
+import math
+
+import numpy as np
+import pytest
+from link_testing import RawPeer, run
+
+from gcs.clock import SharedClock
+from gcs.link import codec
+from gcs.link.autopilots import PX4Profile
+from gcs.link.frames import FrameMode, FrameOffsets
+from gcs.link.mavlink_env import mavlink
+from gcs.link.network import Network
+from gcs.link.stream import (
+    PointReference,
+    SetpointRejectedError,
+    SetpointStream,
+    StreamRateError,
+)
+from gcs.link.telemetry import Telemetry
+from gcs.model.trajectory import Trajectory
+from gcs.model.world import Bounds
+
+FENCE = Bounds([-20, -20, -10], [20, 20, 0.5])
+
+
+async def rig(frames=None, rate_hz=20.0, geofence=FENCE, sysid=1):
+    net = Network()
+    transport = await net.add("udpin:127.0.0.1:0")
+    clock = SharedClock()
+    frames = frames or FrameOffsets()
+    tel = Telemetry(net, clock, frames, lambda s: PX4Profile())
+    stream = SetpointStream(net, tel, frames, clock, rate_hz, geofence)
+    peer = RawPeer(sysid)
+    to = transport.local_address
+    peer.heartbeat(to)
+    refused = []
+    stream.on_refused(refused.append)
+    return net, stream, tel, peer, to, refused
+
+
+async def report_position(peer, to, tel, pos, yaw=0.3):
+    peer.send(mavlink.MAVLink_attitude_message(0, 0, 0, yaw, 0, 0, 0), to)
+    peer.send(mavlink.MAVLink_local_position_ned_message(0, *pos, 0, 0, 0), to)
+    for _ in range(400):
+        snap = tel.snapshot(peer.mav.srcSystem)
+        if snap is not None and np.allclose(snap.pos_own_ned_m, pos, atol=1e-6):
+            return
+        await asyncio.sleep(0.005)
+    raise TimeoutError("position not received")
+
+
+async def next_setpoints(peer, n=1):
+    before = len([m for m in peer.inbox if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"])
+    got = await peer.wait_for("SET_POSITION_TARGET_LOCAL_NED", count=before + n)
+    return got[before:]
+
+
+def xyz(m):
+    return np.array([m.x, m.y, m.z])
+
+
+def test_rate_below_2_hz_is_refused():
+    async def scenario():
+        net = Network()
+        frames = FrameOffsets()
+        tel = Telemetry(net, SharedClock(), frames, lambda s: PX4Profile())
+        for bad in (1.99, 0.0, math.nan):
+            with pytest.raises(StreamRateError, match=r"2\.0 Hz"):
+                SetpointStream(net, tel, frames, SharedClock(), bad)
+        assert SetpointStream(net, tel, frames, SharedClock(), 2.0).period_s == 0.5
+
+    run(scenario())
+
+
+def test_trajectory_sampled_at_send_time_with_feed_forward_and_yaw():
+    async def scenario():
+        net, stream, tel, peer, to, refused = await rig()
+        try:
+            await report_position(peer, to, tel, [0, 0, 0])
+            t0 = stream.clock.now_s()
+            ts = t0 + np.array([0.0, 1.0, 2.0])
+            pos = np.array([[0, 0, -1], [1, 0.5, -2], [2, 2, -2]], float)
+            vel = np.array([[0, 0, -1], [1, 1, 0], [0, 0, 0]], float)
+            acc = np.array([[0.1, 0, 0], [0, 0.2, 0], [0, 0, 0.3]], float)
+            traj = Trajectory(ts, pos, vel, acc, yaw_rad=np.array([0.0, 0.5, 1.0]))
+            stream.set_reference(1, traj)
+            stream.enable(1)
+            for t in (t0 + 0.25, t0 + 1.5):
+                stream.tick(t)
+                (m,) = await next_setpoints(peer)
+                want = traj.sample(t)
+                np.testing.assert_allclose(xyz(m), want.pos_ned_m, atol=1e-5)
+                np.testing.assert_allclose([m.vx, m.vy, m.vz], want.vel_ned_m_s, atol=1e-5)
+                np.testing.assert_allclose([m.afx, m.afy, m.afz], want.acc_ned_m_s2, atol=1e-5)
+                assert m.yaw == pytest.approx(want.yaw_rad, abs=1e-6)
+                assert m.type_mask == codec.MASK_POS_VEL_ACC_YAW
+                assert m.time_boot_ms == int(t * 1000)
+                assert (m.target_system, m.target_component) == (1, 1)
+            assert not refused
+        finally:
+            peer.close()
+            await net.close()
+
+    run(scenario())
+
+
+def test_expired_reference_becomes_a_latched_hold_at_current_position():
+    async def scenario():
+        net, stream, tel, peer, to, _ = await rig()
+        try:
+            await report_position(peer, to, tel, [3, 4, -5])
+            now = stream.clock.now_s()
+            stream.enable(1)  # before any reference (and before offboard): a hold
+            stream.tick(now)
+            (m,) = await next_setpoints(peer)
+            np.testing.assert_allclose(xyz(m), [3, 4, -5], atol=1e-6)
+            assert [m.vx, m.vy, m.vz, m.afx] == [0, 0, 0, 0]
+            assert m.yaw == pytest.approx(0.3, abs=1e-6)
+            stream.set_reference(1, PointReference(np.array([8.0, 0, -5]), t_end_s=now + 1.0))
+            stream.tick(now + 0.5)
+            (m,) = await next_setpoints(peer)
+            np.testing.assert_allclose(xyz(m), [8, 0, -5], atol=1e-6)
+            assert not stream.is_holding(1)
+            await report_position(peer, to, tel, [6, 1, -5])  # on its way to the target
+            stream.tick(now + 1.5)  # the target expired: hold where it is, not at [8, 0, -5]
+            (m,) = await next_setpoints(peer)
+            np.testing.assert_allclose(xyz(m), [6, 1, -5], atol=1e-6)
+            assert stream.is_holding(1)
+            await report_position(peer, to, tel, [6.3, 1, -5])  # drifts: the hold stays put
+            stream.tick(now + 1.6)
+            (m,) = await next_setpoints(peer)
+            np.testing.assert_allclose(xyz(m), [6, 1, -5], atol=1e-6)
+        finally:
+            peer.close()
+            await net.close()
+
+    run(scenario())
+
+
+def test_bad_points_rejected_and_fence_leaving_trajectory_refused_for_a_hold():
+    async def scenario():
+        net, stream, tel, peer, to, refused = await rig()
+        try:
+            with pytest.raises(SetpointRejectedError, match="non-finite"):
+                stream.set_point(1, [0, math.nan, -1])
+            with pytest.raises(SetpointRejectedError, match="geofence"):
+                stream.set_point(1, [0, 0, -30])
+            await report_position(peer, to, tel, [18, 0, -2])
+            t0 = stream.clock.now_s()
+            traj = Trajectory(np.array([t0, t0 + 1]), np.array([[18.0, 0, -2], [24.0, 0, -2]]),
+                              np.zeros((2, 3)), np.zeros((2, 3)))
+            stream.set_reference(1, traj)
+            stream.enable(1)
+            stream.tick(t0 + 0.1)  # inside: x ≈ 18.2
+            stream.tick(t0 + 0.8)  # x ≈ 22.7: outside, refused
+            stream.tick(t0 + 0.9)
+            sent = await next_setpoints(peer, 3)
+            xs = [m.x for m in sent]
+            assert xs[0] == pytest.approx(traj.sample(t0 + 0.1).pos_ned_m[0], abs=1e-5)
+            assert xs[1] == xs[2] == 18.0  # hold at the reported position instead
+            assert all(x <= 20.0 for x in xs)
+            assert len(refused) == 1
+            assert "geofence" in refused[0].reason
+            assert stream.stats.refused == 1
+        finally:
+            peer.close()
+            await net.close()
+
+    run(scenario())
+
+
+def test_setpoints_go_out_in_each_vehicles_own_frame():
+    async def scenario():
+        frames = FrameOffsets(FrameMode.CONFIGURED, {1: np.array([10.0, -2.0, 0.0])})
+        net, stream, tel, peer, to, refused = await rig(frames=frames)
+        other = RawPeer(2)
+        other.heartbeat(to)
+        try:
+            await report_position(peer, to, tel, [0, 0, -1])  # own frame
+            np.testing.assert_allclose(tel.snapshot(1).pos_ned_m, [10, -2, -1])  # fleet frame
+            stream.set_point(1, [12.0, 0.0, -3.0])
+            stream.enable(1)
+            stream.set_point(2, [1.0, 1.0, -1.0])  # vehicle 2 has no offset
+            stream.enable(2)
+            stream.tick()
+            (m,) = await next_setpoints(peer)
+            np.testing.assert_allclose(xyz(m), [2, 2, -3], atol=1e-6)
+            await asyncio.sleep(0.05)
+            assert not [x for x in other.drain() if x.get_type() != "HEARTBEAT"]
+            assert [(r.sysid, "frame offset" in r.reason) for r in refused] == [(2, True)]
+        finally:
+            peer.close()
+            other.close()
+            await net.close()
+
+    run(scenario())
+
+
+def test_timer_streams_at_the_configured_rate_only_to_enabled_vehicles():
+    async def scenario():
+        net, stream, tel, peer, to, _ = await rig(rate_hz=20.0)
+        try:
+            await report_position(peer, to, tel, [0, 0, -1])
+            stream.set_point(1, [0, 0, -2])
+            stream.start()
+            await asyncio.sleep(0.2)
+            assert stream.stats.sent == 0  # not enabled yet
+            stream.enable(1)
+            await asyncio.sleep(0.5)
+            stream.close()
+            sent = [m for m in peer.drain() if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+            assert 7 <= len(sent) <= 12  # 20 Hz for 0.5 s
+            stamps = np.diff([m.time_boot_ms for m in sent])
+            assert np.median(stamps) == pytest.approx(50, abs=5)
+            assert stream.stats.ticks >= 13
+        finally:
+            peer.close()
+            await net.close()
+
+    run(scenario())
