@@ -12,7 +12,7 @@ import numpy as np
 
 from gcs.config.schema import Issue, join
 from gcs.config.types import FleetSpec, FormationSpec, MissionSpec, PhaseKind, WaypointSet
-from gcs.model.geometry import Shape, segment_min_distance
+from gcs.model.geometry import Shape
 from gcs.model.separation import SeparationSpec
 from gcs.model.world import Bounds, MovingObstacle, PathMode
 
@@ -130,16 +130,30 @@ def check_moving(moving: Sequence[MovingObstacle], bounds: Bounds, issues: list[
 
 def check_vertical_climb(starts_ned_m: np.ndarray, height_m: float,
                          obstacles: Sequence[tuple[str, Shape]], radius_m: float, path: str,
-                         issues: list[Issue]) -> None:
-    """The vertical climb from each spawn point to ``height_m`` keeps ``radius_m`` clearance."""
-    label = ned_label(starts_ned_m, "vehicle")
-    for k, start in enumerate(starts_ned_m):
-        top = np.array([start[0], start[1], -height_m])
-        for opath, shape in obstacles:
-            if segment_min_distance(shape, start, top, tol_m=0.01) < radius_m:
-                issues.append(Issue(path, f"{label(k)} climbing to {height_m:g} m passes "
-                                          f"within the vehicle radius of {opath}"))
-                break
+                         issues: list[Issue], step_m: float = 0.02) -> None:
+    """The vertical climb from each spawn point to ``height_m`` keeps ``radius_m`` clearance.
+
+    Each climb is sampled every ≤ ``step_m``; since a signed distance is 1-Lipschitz, the
+    minimum over the samples minus half the spacing is a lower bound on the true minimum
+    (as ``segment_min_distance``, batched over all vehicles per obstacle).
+    """
+    starts = np.asarray(starts_ned_m, float)
+    length = np.abs(starts[:, 2] + height_m)  # climb lengths (m)
+    n = max(2, int(np.ceil(length.max() / step_m)) + 1)
+    u = np.linspace(0.0, 1.0, n)
+    pts = np.repeat(starts[:, None, :], n, axis=1)
+    pts[:, :, 2] = starts[:, None, 2] + u[None, :] * (-height_m - starts[:, None, 2])
+    half_spacing = 0.5 * length / (n - 1)
+    label = ned_label(starts, "vehicle")
+    blocked: dict[int, str] = {}
+    for opath, shape in obstacles:
+        d = shape.signed_distance(pts.reshape(-1, 3)).reshape(len(starts), n).min(axis=1)
+        for k in np.nonzero(d - half_spacing < radius_m)[0]:
+            blocked.setdefault(int(k), opath)
+    for k, opath in sorted(blocked.items())[:MAX_REPORTED]:
+        issues.append(Issue(path, f"{label(k)} climbing to {height_m:g} m passes within the "
+                                  f"vehicle radius of {opath}"))
+    _more(len(blocked), path, "climbs pass too close to obstacles", issues)
 
 
 def check_mission(mission: MissionSpec, fleet: FleetSpec, formations: Sequence[FormationSpec],
