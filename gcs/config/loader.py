@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
 
 from gcs.config import build, checks
 from gcs.config.errors import ScenarioError
@@ -85,38 +88,59 @@ def load_scenario(path: str | Path) -> Scenario:
         waypoints=tuple(waypoints), mission=mission, clock=ClockSpec(**doc["clock"]))
 
 
+class _PointSet(NamedTuple):
+    """Points that vehicles occupy, checked for separation, volume and clearance."""
+
+    path: str  # where problems are reported
+    points_ned_m: np.ndarray
+    noun: str  # "slot 3 (N …)" in messages
+    airborne: bool  # must be above the ground by the vehicle radius
+    separation_path: str  # formations report pairs at their pattern file, with pattern labels
+    separation_label: checks.Label
+
+
+def _pattern_label(xz: np.ndarray) -> checks.Label:
+    return lambda i: f"point {i} (x_m {xz[i, 0]:g}, z_m {xz[i, 1]:g})"
+
+
+def _point_sets(fleet, formations, waypoints, mission) -> list[_PointSet]:
+    def plain(path: str, pts: np.ndarray, noun: str, airborne: bool) -> _PointSet:
+        return _PointSet(path, pts, noun, airborne, path, checks.ned_label(pts, noun))
+
+    sets = [plain("fleet.spawn", fleet.spawn_ned_m, "spawn point", False)]
+    for k, f in enumerate(formations):
+        sets.append(_PointSet(join("formations", k), f.slots_ned_m, "slot", True,
+                              join(join("formations", k), "pattern"),
+                              _pattern_label(f.pattern_xz_m)))
+    for k, w in enumerate(waypoints):
+        sets.append(plain(join(join("waypoints", k), "positions_neh_m"), w.positions_ned_m,
+                          "vehicle", True))
+    for k, phase in enumerate(mission.phases):
+        if phase.kind is PhaseKind.LAND and phase.targets_ned_m is not None:
+            sets.append(plain(join("mission.phases", k), phase.targets_ned_m, "landing spot",
+                              False))
+    return sets
+
+
 def _check(fleet, bounds, obstacles, moving, sep, formations, waypoints, mission,
            issues: list[Issue]) -> None:
     """Stage 3: the geometric and mission checks (see the module docstring)."""
     r = sep.vehicle_radius_m
     checks.check_obstacles_in_bounds(obstacles, bounds, issues)
     checks.check_moving(moving, bounds, issues)
-
-    point_sets = [("fleet.spawn", fleet.spawn_ned_m, "spawn point", False)]
     for k, f in enumerate(formations):
-        fpath = join("formations", k)
         if len(f.slots_ned_m) != fleet.count:
-            issues.append(Issue(join(fpath, "pattern"), f"has {len(f.slots_ned_m)} points but "
-                                f"fleet.count is {fleet.count}", str(f.pattern_path)))
-        xz = f.pattern_xz_m
-        checks.check_separation(
-            f.slots_ned_m, sep, join(fpath, "pattern"),
-            lambda i, xz=xz: f"point {i} (x_m {xz[i, 0]:g}, z_m {xz[i, 1]:g})", issues)
-        point_sets.append((fpath, f.slots_ned_m, "slot", True))
-    for k, w in enumerate(waypoints):
-        point_sets.append((join(join("waypoints", k), "positions_neh_m"), w.positions_ned_m,
-                           "vehicle", True))
+            issues.append(Issue(join(join("formations", k), "pattern"),
+                                f"has {len(f.slots_ned_m)} points but fleet.count is "
+                                f"{fleet.count}", str(f.pattern_path)))
     for k, phase in enumerate(mission.phases):
-        if phase.kind is PhaseKind.LAND and phase.targets_ned_m is not None:
-            point_sets.append((join("mission.phases", k), phase.targets_ned_m, "landing spot",
-                               False))
         if phase.kind is PhaseKind.TAKEOFF:
             checks.check_vertical_climb(fleet.spawn_ned_m, phase.height_m, obstacles, r,
                                         join(join("mission.phases", k), "height_m"), issues)
-    for where, pts, noun, airborne in point_sets:
-        label = checks.ned_label(pts, noun)
-        if not where.startswith("formations"):
-            checks.check_separation(pts, sep, where, label, issues)
-        checks.check_in_volume(pts, bounds, r, airborne, where, label, issues)
-        checks.check_clear(pts, obstacles, r, where, label, issues)
+    for ps in _point_sets(fleet, formations, waypoints, mission):
+        label = checks.ned_label(ps.points_ned_m, ps.noun)
+        checks.check_separation(ps.points_ned_m, sep, ps.separation_path, ps.separation_label,
+                                issues)
+        checks.check_in_volume(ps.points_ned_m, bounds, r, ps.airborne, ps.path, label, issues)
+        checks.check_clear(ps.points_ned_m, obstacles, r, ps.path, label, issues)
     checks.check_mission(mission, fleet, formations, waypoints, bounds, issues)
