@@ -57,7 +57,7 @@ class Allocator:
         c = clamp(c_wanted, f_min - d_lo, f_max - d_hi)
         base = c[:, None] + d
         y = np.outer(u[:, 3], self._col_u4)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             room = np.where(y > 0.0, (f_max - base) / y,
                             np.where(y < 0.0, (f_min - base) / y, np.inf))
         yaw_scale = clamp(room.min(axis=1), 0.0, 1.0)
