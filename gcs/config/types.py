@@ -150,15 +150,16 @@ class Scenario:
         return float(self.world.bounds.min_ned_m[2])
 
     def formation(self, name: str) -> FormationSpec:
-        for f in self.formations:
-            if f.name == name:
-                return f
-        raise UserError(f"{self.path}: no formation named {name!r} "
-                        f"(have: {', '.join(f.name for f in self.formations) or 'none'})")
+        """The formation called ``name`` (UserError naming the file if there is none)."""
+        return self._by_name(self.formations, name, "formation")
 
     def waypoint_set(self, name: str) -> WaypointSet:
-        for w in self.waypoints:
-            if w.name == name:
-                return w
-        raise UserError(f"{self.path}: no waypoint set named {name!r} "
-                        f"(have: {', '.join(w.name for w in self.waypoints) or 'none'})")
+        """The waypoint set called ``name`` (UserError naming the file if there is none)."""
+        return self._by_name(self.waypoints, name, "waypoint set")
+
+    def _by_name(self, items, name: str, what: str):
+        for item in items:
+            if item.name == name:
+                return item
+        have = ", ".join(item.name for item in items) or "none"
+        raise UserError(f"{self.path}: no {what} named {name!r} (have: {have})")

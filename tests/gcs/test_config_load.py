@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from gcs.config import Autopilot, LinkScheme, PhaseKind, Scenario, load_scenario
+from gcs.errors import UserError
 from gcs.model.geometry import Box, Cylinder, Sphere
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
@@ -61,3 +62,10 @@ def test_hello4_mission(hello4):
     assert hello4.mission.phases[-1].targets_ned_m is None  # "below"
     assert hello4.separation.horizontal_m == 0.8
     assert hello4.planning.voxel_m == 0.25
+
+
+def test_unknown_formation_or_waypoint_set_is_a_user_error(hello4):
+    with pytest.raises(UserError, match=r"hello4\.toml: no formation named '18' \(have: arch\)"):
+        hello4.formation("18")
+    with pytest.raises(UserError, match=r"no waypoint set named 'x' \(have: beyond\)"):
+        hello4.waypoint_set("x")
