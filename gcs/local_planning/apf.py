@@ -1,0 +1,128 @@
+"""The artificial potential field of eq.12/13, in the paper's form and a normalised form.
+
+eq.12  V_dir = P_self − P_oth/obs (repel),  V_dir = P_oth/obs − P_self (attract)
+eq.13  U_rep = I·V_dir·(1/dis² − 1/ran²)  (zero for dis ≥ ran),   U_att = I·V_dir·dis²
+
+In the paper V_dir is the raw difference vector (|V_dir| = dis), so |U_att| = I·dis³ and
+|U_rep| = I·(1/dis − dis/ran²): :attr:`ApfForm.PAPER`. :attr:`ApfForm.NORMALISED` uses the unit
+vector V_dir/dis, so |U_att| = I·dis² and |U_rep| = I·(1/dis² − 1/ran²). The "force" is used
+as an acceleration (m/s²), as the paper feeds it to the position controller.
+
+Repulsion is from the closest point of each obstacle within range (Fig 5: boxes, cylinders,
+spheres via the shapes' ``closest_point``; moving obstacles via their shape now) and from
+every other vehicle within range. Attraction is to the closest neighbour (flock cohesion,
+measured beyond ``cohesion_min_m`` and faded out near the vehicle's own slot) and to the goal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs.local_planning.params import ApfForm, ApfParams
+from gcs.model.geometry import Cylinder, Shape, Sphere
+
+MIN_DISTANCE_M = 0.05  # dis is floored here so 1/dis² stays finite
+
+
+def repulsion(v_dir: np.ndarray, intensity: float, range_m: float, form: ApfForm) -> np.ndarray:
+    """eq.13 U_rep for (M, 3) direction vectors V_dir (self − other; |V_dir| = dis)."""
+    v = np.asarray(v_dir, float).reshape(-1, 3)
+    dis = np.linalg.norm(v, axis=1)
+    dis_c = np.maximum(dis, MIN_DISTANCE_M)
+    gain = intensity * (1.0 / dis_c**2 - 1.0 / range_m**2)
+    gain = np.where(dis < range_m, gain, 0.0)
+    if form is ApfForm.PAPER:
+        # Raw V_dir, but a zero-length one cannot point anywhere: floor its length too.
+        direction = np.where(dis[:, None] > 0, v * (dis_c / np.where(dis > 0, dis, 1.0))[:, None],
+                             0.0)
+    else:
+        direction = np.where(dis[:, None] > 0, v / np.where(dis > 0, dis, 1.0)[:, None], 0.0)
+    return direction * gain[:, None]
+
+
+def attraction(v_dir: np.ndarray, intensity: float, form: ApfForm,
+               dis_offset_m: float = 0.0) -> np.ndarray:
+    """eq.13 U_att for (M, 3) V_dir (other − self); dis = |V_dir| − offset (≥ 0)."""
+    v = np.asarray(v_dir, float).reshape(-1, 3)
+    length = np.linalg.norm(v, axis=1)
+    dis = np.maximum(length - dis_offset_m, 0.0)
+    unit = np.where(length[:, None] > 0, v / np.where(length > 0, length, 1.0)[:, None], 0.0)
+    direction = unit * dis[:, None] if form is ApfForm.PAPER else unit
+    return intensity * direction * (dis**2)[:, None]
+
+
+@dataclass(frozen=True)
+class FieldTerms:
+    """The field's parts at one position (m/s², NED) and their sum."""
+
+    obstacle: np.ndarray
+    vehicle: np.ndarray
+    cohesion: np.ndarray
+    goal: np.ndarray
+
+    @property
+    def total(self) -> np.ndarray:
+        return self.obstacle + self.vehicle + self.cohesion + self.goal
+
+
+def shape_of(centre_ned_m: np.ndarray, radius_m: float, height_m: float | None) -> Shape:
+    """The solid of an observed obstacle: sphere, or cylinder standing on ``centre`` (base)."""
+    c = np.asarray(centre_ned_m, float)
+    if height_m is None:
+        return Sphere(c, radius_m)
+    return Cylinder(c[:2], radius_m, z_top_ned_m=c[2] - height_m, z_bottom_ned_m=c[2])
+
+
+class PotentialField:
+    """eq.12/13 for one vehicle; static shapes are indexed by their boxes once."""
+
+    def __init__(self, params: ApfParams, static_shapes: tuple[Shape, ...] = ()) -> None:
+        self.params = params
+        self._static = tuple(static_shapes)
+        boxes = [s.aabb() for s in self._static]
+        self._lo = np.array([b[0] for b in boxes]).reshape(-1, 3)
+        self._hi = np.array([b[1] for b in boxes]).reshape(-1, 3)
+
+    def _near_static(self, pos: np.ndarray) -> list[Shape]:
+        """Shapes whose bounding box is within range (a lower bound on the true distance)."""
+        if not self._static:
+            return []
+        gap = np.maximum(np.maximum(self._lo - pos, pos - self._hi), 0.0)
+        near = np.nonzero(np.linalg.norm(gap, axis=1) < self.params.obstacle_range_m)[0]
+        return [self._static[i] for i in near]
+
+    def obstacle_term(self, pos: np.ndarray, shapes: list[Shape]) -> np.ndarray:
+        """Repulsion from the closest point of each shape (sign-corrected inside a solid)."""
+        p = self.params
+        if not shapes:
+            return np.zeros(3)
+        closest = np.vstack([s.closest_point(pos[None, :]) for s in shapes])
+        inside = np.array([s.signed_distance(pos[None, :])[0] < 0 for s in shapes])
+        v_dir = np.where(inside[:, None], closest - pos, pos - closest)
+        return repulsion(v_dir, p.obstacle_intensity, p.obstacle_range_m, p.form).sum(axis=0)
+
+    def evaluate(self, pos_ned_m: np.ndarray, goal_ned_m: np.ndarray,
+                 moving_shapes: list[Shape], neighbour_pos_ned_m: np.ndarray) -> FieldTerms:
+        """The field at ``pos_ned_m`` (3,) with the goal / slot ``goal_ned_m`` (3,),
+        the moving obstacles' shapes now, and neighbour positions (M, 3)."""
+        p = self.params
+        pos = np.asarray(pos_ned_m, float)
+        zero = np.zeros(3)
+        if not p.enabled:
+            return FieldTerms(zero, zero, zero, zero)
+        obstacle = self.obstacle_term(pos, self._near_static(pos) + list(moving_shapes))
+        nb = np.asarray(neighbour_pos_ned_m, float).reshape(-1, 3)
+        vehicle = cohesion = zero
+        offset_from_slot = float(np.linalg.norm(np.asarray(goal_ned_m, float) - pos))
+        if len(nb):
+            vehicle = repulsion(pos - nb, p.vehicle_intensity, p.vehicle_range_m,
+                                p.form).sum(axis=0)
+            nearest = nb[np.argmin(np.linalg.norm(nb - pos, axis=1))]
+            fade = np.clip((offset_from_slot - p.cohesion_fade_start_m)
+                           / (p.cohesion_fade_full_m - p.cohesion_fade_start_m), 0.0, 1.0)
+            cohesion = fade * attraction(nearest - pos, p.cohesion_intensity, p.form,
+                                         dis_offset_m=p.cohesion_min_m)[0]
+        goal = attraction(np.asarray(goal_ned_m, float) - pos, p.goal_intensity, p.form)[0]
+        return FieldTerms(obstacle, vehicle, cohesion, goal)

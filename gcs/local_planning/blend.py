@@ -1,0 +1,106 @@
+"""One vehicle's local planner: planes (Fig 4) + APF (eq.12/13) + MPC (eq.11), combined.
+
+The exact combination. The field's acceleration a_apf at the vehicle's current position is
+clipped to a fraction of the MPC's input bounds,
+
+    b = clip(a_apf):  ‖b_xy‖ ≤ f_xy · g·tan(tilt)·cos(π/8),  −f_z·a_up ≤ b_z ≤ f_z·a_down,
+
+and enters the MPC as the centre of the input penalty: the stage cost ‖a_k‖²_R of eq.11 becomes
+‖a_k − b‖²_R for every step k. Equivalently a_k = b + u_k with the MPC paying ‖u_k‖²_R for its
+own correction; the *total* acceleration a_k is the QP variable, so it stays inside the input
+bounds and every plane is enforced on the trajectory the vehicle will actually be sent. With the
+field off (or zero), b = 0 and this is exactly eq.11. Against a position error e the MPC pushes
+back like a spring (≈ K_p·e), so a constant bias b settles at an offset ≈ b / K_p from the
+reference: the field shifts the vehicle, the MPC keeps it near its path.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from gcs.local_planning.apf import FieldTerms, PotentialField, shape_of
+from gcs.local_planning.mpc import LocalPlan, MpcProblem, MpcSolver
+from gcs.local_planning.params import ApfParams, MpcParams
+from gcs.local_planning.planes import NeighbourObservation, ObstacleObservation, build_planes
+from gcs.local_planning.qp import OCTAGON
+from gcs.local_planning.reference import sample_many
+from gcs.model.geometry import Shape
+from gcs.model.separation import SeparationSpec
+from gcs.model.trajectory import Trajectory
+
+
+def clip_bias(mpc: MpcParams, apf: ApfParams, acc_ned_m_s2: np.ndarray) -> np.ndarray:
+    """The APF acceleration clipped to its share of the MPC's input bounds (NaN → 0)."""
+    a = np.nan_to_num(np.asarray(acc_ned_m_s2, float), nan=0.0, posinf=0.0, neginf=0.0)
+    limit_xy = apf.max_bias_fraction_xy * mpc.acc_xy_max_m_s2 * OCTAGON
+    norm_xy = float(np.hypot(a[0], a[1]))
+    out = a.copy()
+    if norm_xy > limit_xy:
+        out[:2] *= limit_xy / norm_xy
+    out[2] = np.clip(a[2], -apf.max_bias_fraction_z * mpc.acc_up_max_m_s2,
+                     apf.max_bias_fraction_z * mpc.acc_down_max_m_s2)
+    return out
+
+
+def _finite(*arrays: np.ndarray) -> bool:
+    return all(bool(np.all(np.isfinite(np.asarray(a, float)))) for a in arrays)
+
+
+class LocalPlanner:
+    """MPC + APF for one vehicle. ``step`` never raises on numeric input (see mpc.py)."""
+
+    def __init__(self, mpc: MpcParams | None = None, apf: ApfParams | None = None,
+                 spec: SeparationSpec | None = None, static_obstacles: tuple[Shape, ...] = (),
+                 vehicle_id: int | None = None) -> None:
+        self.mpc_params = mpc or MpcParams()
+        self.apf_params = apf or ApfParams()
+        self.spec = spec or SeparationSpec()
+        self.vehicle_id = vehicle_id
+        self.solver = MpcSolver(self.mpc_params)
+        self.field = PotentialField(self.apf_params, static_obstacles)
+        n = self.mpc_params.horizon_steps
+        self._t_rel = self.mpc_params.dt_s * np.arange(n + 1)
+        self.last_field: FieldTerms | None = None
+        self.last_problem: MpcProblem | None = None  # the QP data of the last step (replayable)
+
+    def step(self, t_s: float, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
+             reference: Trajectory, obstacles: list[ObstacleObservation] = (),
+             neighbours: list[NeighbourObservation] = ()) -> LocalPlan:
+        """Plan from the state at ``t_s`` (seconds) tracking ``reference``.
+
+        Obstacles and neighbours with non-finite data are ignored (they cannot be placed).
+        """
+        t0 = time.perf_counter()
+        p = self.mpc_params
+        times = t_s + self._t_rel
+        ref = sample_many(reference, times)
+        obs = [o for o in obstacles if _finite(o.pos_ned_m, o.vel_ned_m_s, o.radius_m)]
+        nbs = [nb for nb in neighbours if nb.vehicle_id != self.vehicle_id
+               and _finite(nb.pos_ned_m, nb.vel_ned_m_s)]
+        p_pred = self._predicted_positions(times[1:], ref.pos_ned_m[1:])
+        planes = build_planes(p_pred, t_s, p.dt_s, obs, nbs, self.spec, p.obstacle_margin_m,
+                              p.neighbour_margin_m, p.max_planes_per_step, p.plane_range_m)
+        t1 = time.perf_counter()
+        bias = np.zeros(3)
+        pos = np.asarray(pos_ned_m, float)
+        if self.apf_params.enabled and _finite(pos):
+            shapes = [shape_of(o.pos_ned_m, o.radius_m, o.height_m) for o in obs]
+            nb_pos = np.array([nb.pos_ned_m for nb in nbs], float).reshape(-1, 3)
+            self.last_field = self.field.evaluate(pos, ref.pos_ned_m[0], shapes, nb_pos)
+            bias = clip_bias(p, self.apf_params, self.last_field.total)
+        t2 = time.perf_counter()
+        self.last_problem = MpcProblem(t_s, pos, np.asarray(vel_ned_m_s, float), ref.pos_ned_m,
+                                       ref.vel_ned_m_s, planes, bias)
+        plan = self.solver.solve(self.last_problem)
+        stats = replace(plan.stats, build_s=plan.stats.build_s + (t1 - t0), apf_s=t2 - t1)
+        return replace(plan, stats=stats)
+
+    def _predicted_positions(self, times: np.ndarray, ref_pos: np.ndarray) -> np.ndarray:
+        """Where the vehicle will be at steps 1..N: the previous plan, else the reference."""
+        last = self.solver.last_plan
+        if last is None or last.expired(float(times[0])):
+            return ref_pos
+        return sample_many(last, times, extrapolate=True).pos_ned_m

@@ -1,0 +1,263 @@
+"""Moving obstacles and neighbours → separating half-planes per predicted step (the paper's Fig 4).
+
+For predicted step k (time t + k·dt) a plane n_kᵀ p_k ≥ b_k separates the vehicle's predicted
+position from the obstacle's predicted position:
+
+* **Obstacles** (sphere, or vertical cylinder standing on its base) are predicted at constant
+  velocity from their observed state. With c_k the closest point of the predicted solid to the
+  vehicle's predicted position p̂_k, n_k = unit(p̂_k − c_k) and b_k = n_kᵀ c_k + d, where
+  d = vehicle radius + margin. For a sphere this is n_kᵀ o_k + (r_obs + r_veh + margin): the
+  plane tangent to the safety sphere, exactly Fig 4. Since n_k supports the convex solid at
+  c_k, every point on the allowed side is at least d from the solid.
+* **Neighbours** (reciprocal): each vehicle takes half the separation. With q̂_k the neighbour's
+  prediction (its published trajectory, else constant velocity), the plane passes at half the
+  separation beyond the midpoint: n_kᵀ p_k ≥ n_kᵀ (p̂_k + q̂_k)/2 + s/2. If both vehicles keep
+  their half, n_kᵀ (p_k − q_k) ≥ s. The separation spec's cylinder (horizontal_m, or vertical_m
+  when horizontally closer — downwash) becomes one plane: a *vertical* plane with horizontal
+  normal and s = horizontal_m when the pair is side by side (d_h/horizontal ≥ |d_z|/vertical),
+  a *horizontal* plane with normal ±z and s = vertical_m when stacked. Either plane alone implies
+  ``SeparationSpec.ratio ≥ 1``.
+
+Everything is vectorised over (candidates, steps); at most ``max_planes`` candidates (the
+nearest by plane margin) get a plane, so the QP's sparsity stays fixed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs.local_planning.reference import sample_many
+from gcs.model.separation import SeparationSpec
+from gcs.model.trajectory import Trajectory
+from gcs.model.world import MovingObstacle
+
+_EPS = 1e-9
+_FALLBACK_NORMAL = np.array([1.0, 0.0, 0.0])
+
+
+@dataclass(frozen=True)
+class ObstacleObservation:
+    """A moving obstacle as observed: sphere centre or cylinder base centre, NED."""
+
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    radius_m: float
+    height_m: float | None = None  # None = sphere; else a cylinder from its base upwards
+
+    @classmethod
+    def of(cls, obstacle: MovingObstacle, t_s: float) -> ObstacleObservation:
+        """Observe ``obstacle`` at sim time ``t_s`` (position and velocity)."""
+        return cls(obstacle.position_at(t_s), obstacle.velocity_at(t_s), obstacle.radius_m,
+                   obstacle.height_m)
+
+
+@dataclass(frozen=True)
+class NeighbourObservation:
+    """Another vehicle: its state and, when it publishes one, its planned trajectory."""
+
+    vehicle_id: int
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    trajectory: Trajectory | None = None
+
+
+@dataclass(frozen=True)
+class PlaneSet:
+    """Planes n·p_k ≥ b for steps k = 1..N: normals (N, P, 3), offsets (N, P), active (N, P).
+
+    For spheres and neighbours the plane is ``n·p ≥ n·anchor + clearance`` for *any* unit n of
+    its kind (any direction for a sphere; any horizontal, or ±z, for a neighbour), so the
+    solver may keep a slightly older normal and recompute the offset from ``anchors`` and
+    ``clearances`` (``reusable``); a cylinder's offset depends on n nonlinearly (not reusable).
+    """
+
+    normals: np.ndarray
+    offsets: np.ndarray
+    active: np.ndarray
+    anchors: np.ndarray  # (N, P, 3)
+    clearances: np.ndarray  # (N, P)
+    reusable: np.ndarray  # (N, P) bool
+
+    @classmethod
+    def empty(cls, steps: int, max_planes: int) -> PlaneSet:
+        normals = np.broadcast_to(_FALLBACK_NORMAL, (steps, max_planes, 3)).copy()
+        zeros = np.zeros((steps, max_planes))
+        no = np.zeros((steps, max_planes), bool)
+        return cls(normals, zeros, no, np.zeros((steps, max_planes, 3)), zeros.copy(), no.copy())
+
+    def margins(self, pos_ned_m: np.ndarray) -> np.ndarray:
+        """(N, P) n·p_k − b for positions (N, 3); +inf on inactive slots. ≥ 0 = satisfied."""
+        m = np.einsum("kpi,ki->kp", self.normals, pos_ned_m) - self.offsets
+        return np.where(self.active, m, np.inf)
+
+
+def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors along the last axis and a mask of the degenerate (zero) ones."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    bad = n[..., 0] < _EPS
+    return np.where(bad[..., None], 0.0, v / np.where(n < _EPS, 1.0, n)), bad
+
+
+def sphere_planes(p_veh: np.ndarray, centre: np.ndarray, radius: np.ndarray,
+                  clearance_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Normals (M, N, 3) and offsets (M, N) for spheres: n = unit(p − c), b = n·c + r + d."""
+    n_sph, bad = _unit(p_veh - centre)
+    n_sph[bad] = _FALLBACK_NORMAL
+    offset = np.einsum("mki,mki->mk", n_sph, centre) + (radius[:, None] + clearance_m)
+    return n_sph, offset
+
+
+def obstacle_planes(p_veh: np.ndarray, centre: np.ndarray, radius: np.ndarray,
+                    height: np.ndarray, clearance_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Planes keeping p_veh ``clearance_m`` outside spheres / vertical cylinders.
+
+    ``p_veh`` (N, 3) predicted vehicle positions; ``centre`` (M, N, 3) predicted sphere centres
+    or cylinder base centres; ``radius`` (M,); ``height`` (M,), NaN for a sphere. Returns
+    normals (M, N, 3) and offsets (M, N) with n·p ≥ b on the allowed side.
+    """
+    is_cyl = np.isfinite(height)[:, None]
+    if not is_cyl.any():
+        return sphere_planes(p_veh, centre, radius, clearance_m)
+    p = np.broadcast_to(p_veh, centre.shape)
+    r = radius[:, None, None]
+    # Sphere: outward normal from the centre (also right when p is inside).
+    n_sph, _ = _unit(p - centre)
+    cp_sph = centre + r * n_sph
+    # Cylinder: closest point by clamping radially and in height.
+    d_ne = p[..., :2] - centre[..., :2]
+    u_ne, _ = _unit(d_ne)
+    rr = np.linalg.norm(d_ne, axis=-1)
+    z_bot = centre[..., 2]
+    z_top = z_bot - np.where(np.isfinite(height), height, 0.0)[:, None]
+    cp_cyl = np.concatenate([
+        centre[..., :2] + u_ne * np.minimum(rr, radius[:, None])[..., None],
+        np.clip(p[..., 2], z_top, z_bot)[..., None]], axis=-1)
+    n_out, inside = _unit(p - cp_cyl)
+    # Inside the cylinder: the nearest face's outward normal.
+    to_side = radius[:, None] - rr
+    to_top = p[..., 2] - z_top
+    to_bot = z_bot - p[..., 2]
+    side_n = np.concatenate([u_ne, np.zeros_like(rr)[..., None]], axis=-1)
+    face = np.argmin(np.stack([to_side, to_top, to_bot], axis=-1), axis=-1)
+    up = np.array([0.0, 0.0, -1.0])
+    n_in = np.where((face == 0)[..., None], side_n, np.where((face == 1)[..., None], up, -up))
+    n_cyl = np.where(inside[..., None], n_in, n_out)
+    cp_in = np.where((face == 0)[..., None], centre + np.concatenate(
+        [u_ne * radius[:, None, None], (p[..., 2] - centre[..., 2])[..., None]], axis=-1),
+        np.where((face == 1)[..., None], np.concatenate([p[..., :2], z_top[..., None]], -1),
+                 np.concatenate([p[..., :2], z_bot[..., None]], -1)))
+    cp_cyl = np.where(inside[..., None], cp_in, cp_cyl)
+    normal = np.where(is_cyl[..., None], n_cyl, n_sph)
+    closest = np.where(is_cyl[..., None], cp_cyl, cp_sph)
+    degenerate = np.linalg.norm(normal, axis=-1) < 0.5
+    normal = np.where(degenerate[..., None], _FALLBACK_NORMAL, normal)
+    offset = np.einsum("mki,mki->mk", normal, closest) + clearance_m
+    return normal, offset
+
+
+def neighbour_planes(p_veh: np.ndarray, q_nb: np.ndarray, spec: SeparationSpec,
+                     margin_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Reciprocal half-separation planes against neighbours predicted at ``q_nb`` (M, N, 3)."""
+    p = np.broadcast_to(p_veh, q_nb.shape)
+    d = p - q_nb
+    d_h = np.linalg.norm(d[..., :2], axis=-1)
+    stacked = np.abs(d[..., 2]) / spec.vertical_m > d_h / spec.horizontal_m
+    u_h, flat_bad = _unit(np.concatenate([d[..., :2], np.zeros_like(d_h)[..., None]], axis=-1))
+    u_h = np.where(flat_bad[..., None], _FALLBACK_NORMAL, u_h)
+    u_v = np.zeros_like(d)
+    u_v[..., 2] = np.where(d[..., 2] >= 0, 1.0, -1.0)
+    normal = np.where(stacked[..., None], u_v, u_h)
+    sep = np.where(stacked, spec.vertical_m, spec.horizontal_m) + margin_m
+    mid = 0.5 * (p + q_nb)
+    offset = np.einsum("mki,mki->mk", normal, mid) + 0.5 * sep
+    return normal, offset
+
+
+def predict_obstacles(obstacles: list[ObstacleObservation], t_rel_s: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Constant-velocity prediction: centres (M, N, 3), radii (M,), heights (M,) NaN=sphere."""
+    pos = np.array([o.pos_ned_m for o in obstacles], float).reshape(-1, 3)
+    vel = np.array([o.vel_ned_m_s for o in obstacles], float).reshape(-1, 3)
+    radius = np.array([o.radius_m for o in obstacles], float)
+    height = np.array([np.nan if o.height_m is None else o.height_m for o in obstacles], float)
+    return pos[:, None, :] + vel[:, None, :] * t_rel_s[None, :, None], radius, height
+
+
+def predict_neighbours(neighbours: list[NeighbourObservation], t_abs_s: np.ndarray,
+                       t_now_s: float) -> np.ndarray:
+    """(M, N, 3): each neighbour's published trajectory if it has one, else constant velocity."""
+    out = np.empty((len(neighbours), len(t_abs_s), 3))
+    rel = (t_abs_s - t_now_s)[:, None]
+    for i, nb in enumerate(neighbours):  # loop over neighbours (few), never over steps
+        if nb.trajectory is not None and not nb.trajectory.expired(t_now_s):
+            out[i] = sample_many(nb.trajectory, t_abs_s, extrapolate=True).pos_ned_m
+        else:
+            out[i] = np.asarray(nb.pos_ned_m, float) + np.asarray(nb.vel_ned_m_s, float) * rel
+    return out
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Planes for M candidates over N steps, before selection (see :class:`PlaneSet`)."""
+
+    normals: np.ndarray  # (M, N, 3)
+    offsets: np.ndarray  # (M, N)
+    distance: np.ndarray  # (M, N) vehicle → candidate, for the range test
+    anchors: np.ndarray  # (M, N, 3)
+    clearances: np.ndarray  # (M, N)
+    reusable: np.ndarray  # (M,) bool
+
+
+def select_planes(cand: Candidates, p_veh: np.ndarray, max_planes: int,
+                  range_m: float) -> PlaneSet:
+    """Keep the ``max_planes`` in-range candidates with the smallest worst-step margin."""
+    steps = p_veh.shape[0]
+    plane_set = PlaneSet.empty(steps, max_planes)
+    if cand.normals.shape[0] == 0:
+        return plane_set
+    margin = (np.einsum("mki,ki->mk", cand.normals, p_veh) - cand.offsets).min(axis=1)
+    score = np.where(cand.distance.min(axis=1) <= range_m, margin, np.inf)
+    chosen = np.argsort(score, kind="stable")[:max_planes]
+    chosen = chosen[np.isfinite(score[chosen])]
+    c = len(chosen)
+    plane_set.normals[:, :c] = np.swapaxes(cand.normals[chosen], 0, 1)
+    plane_set.offsets[:, :c] = cand.offsets[chosen].T
+    plane_set.active[:, :c] = True
+    plane_set.anchors[:, :c] = np.swapaxes(cand.anchors[chosen], 0, 1)
+    plane_set.clearances[:, :c] = cand.clearances[chosen].T
+    plane_set.reusable[:, :c] = cand.reusable[chosen]
+    return plane_set
+
+
+def build_planes(p_veh: np.ndarray, t_now_s: float, dt_s: float,
+                 obstacles: list[ObstacleObservation], neighbours: list[NeighbourObservation],
+                 spec: SeparationSpec, obstacle_margin_m: float, neighbour_margin_m: float,
+                 max_planes: int, range_m: float) -> PlaneSet:
+    """All planes for predicted steps k = 1..N, given predicted vehicle positions (N, 3)."""
+    steps = p_veh.shape[0]
+    t_rel = dt_s * np.arange(1, steps + 1)
+    parts: list[Candidates] = []
+    if obstacles:
+        centre, radius, height = predict_obstacles(obstacles, t_rel)
+        clearance = spec.vehicle_radius_m + obstacle_margin_m
+        n, b = obstacle_planes(p_veh, centre, radius, height, clearance)
+        # Range from the solid's surface: n·(p − closest point) = plane margin + clearance.
+        dist = np.einsum("mki,ki->mk", n, p_veh) - b + clearance
+        clear = np.broadcast_to((radius + clearance)[:, None], b.shape)
+        parts.append(Candidates(n, b, dist, centre, clear, ~np.isfinite(height)))
+    if neighbours:
+        q = predict_neighbours(neighbours, t_now_s + t_rel, t_now_s)
+        n, b = neighbour_planes(p_veh, q, spec, neighbour_margin_m)
+        mid = 0.5 * (p_veh + q)
+        half = b - np.einsum("mki,mki->mk", n, mid)
+        dist = np.sqrt(((p_veh - q) ** 2).sum(axis=-1))
+        parts.append(Candidates(n, b, dist, mid, half, np.ones(len(neighbours), bool)))
+    if not parts:
+        return PlaneSet.empty(steps, max_planes)
+    if len(parts) == 1:
+        return select_planes(parts[0], p_veh, max_planes, range_m)
+    joined = Candidates(*(np.concatenate([getattr(c, f) for c in parts]) for f in (
+        "normals", "offsets", "distance", "anchors", "clearances", "reusable")))
+    return select_planes(joined, p_veh, max_planes, range_m)
