@@ -44,6 +44,15 @@ class QuadModel:
         # U = w^2 @ mixer.T  (eq.1 composed with eq.6)
         self.mixer = mixer_matrix(self.k_f, self.k_tau)
         self._mixer_t = np.ascontiguousarray(self.mixer.T)
+        # Constants of the vectorised angular rows (see derivative).
+        self._pair_a = np.array([1, 0, 0])  # theta', phi', phi'
+        self._pair_b = np.array([2, 2, 1])  # psi',   psi',  theta'
+        self._coupling_coef = np.array([self.iyy - self.izz, self.izz - self.ixx,
+                                        self.ixx - self.iyy])
+        self._torque_lever = np.array([self.arm_m, self.arm_m, 1.0])
+        self._inv_inertia = 1.0 / np.array([self.ixx, self.iyy, self.izz])
+        self._inv_motor_tc = 1.0 / self.motor_tc_s
+        self._k_tau4 = np.full(4, self.k_tau)
 
     def inputs(self, omega_rad_s: np.ndarray) -> np.ndarray:
         """U1..U4 (K, 4) from motor speeds (K, 4) via eq.1 and eq.6."""
@@ -58,27 +67,31 @@ class QuadModel:
         c = np.cos(att)
         s = np.sin(att)
         cphi, ctheta, cpsi = c[:, 0], c[:, 1], c[:, 2]
-        sphi, stheta, spsi = s[:, 0], s[:, 1], s[:, 2]
+        sphi, spsi = s[:, 0], s[:, 2]
         u = self.inputs(omega)
         u1_m = u[:, 0] / self.mass_kg
-        dphi, dtheta, dpsi = rate[:, 0], rate[:, 1], rate[:, 2]
+        cphi_stheta = cphi * s[:, 1]
 
         dx[:, S.POS] = x[:, S.VEL]
         acc = dx[:, S.VEL]
-        acc[:, 0] = (cphi * stheta * cpsi + sphi * spsi) * u1_m
-        acc[:, 1] = (cphi * stheta * spsi - sphi * cpsi) * u1_m
+        # Eq.10 translational rows: the body z axis (third column of Rz Ry Rx) times U1 / m.
+        acc[:, 0] = (cphi_stheta * cpsi + sphi * spsi) * u1_m
+        acc[:, 1] = (cphi_stheta * spsi - sphi * cpsi) * u1_m
         acc[:, 2] = cphi * ctheta * u1_m - self.g_m_s2
         dx[:, S.ATT] = rate
-        ang = dx[:, S.ATT_RATE]
-        ang[:, 0] = (self.arm_m * u[:, 1] + dtheta * dpsi * (self.iyy - self.izz)) / self.ixx
-        ang[:, 1] = (self.arm_m * u[:, 2] + dphi * dpsi * (self.izz - self.ixx)) / self.iyy
-        ang[:, 2] = (u[:, 3] + dphi * dtheta * (self.ixx - self.iyy)) / self.izz
+        # Eq.10 angular rows, all three at once:
+        #   phi''   = [l U2 + theta' psi' (Iy - Iz)] / Ix
+        #   theta'' = [l U3 + phi' psi' (Iz - Ix)] / Iy
+        #   psi''   = [U4 + phi' theta' (Ix - Iy)] / Iz
+        coupling = rate[:, self._pair_a] * rate[:, self._pair_b] * self._coupling_coef
+        ang = (u[:, 1:] * self._torque_lever + coupling) * self._inv_inertia
         if self.rotor_j > 0.0:
             big_omega = omega @ MOTOR_SPIN_CCW
-            ang[:, 0] -= self.rotor_j * dtheta * big_omega / self.ixx
-            ang[:, 1] += self.rotor_j * dphi * big_omega / self.iyy
-        dx[:, S.OMEGA] = (omega_cmd_rad_s - omega) / self.motor_tc_s
-        dx[:, S.ENERGY] = self.k_tau * np.sum(omega * omega * omega, axis=1)
+            ang[:, 0] -= self.rotor_j * rate[:, 1] * big_omega / self.ixx
+            ang[:, 1] += self.rotor_j * rate[:, 0] * big_omega / self.iyy
+        dx[:, S.ATT_RATE] = ang
+        dx[:, S.OMEGA] = (omega_cmd_rad_s - omega) * self._inv_motor_tc
+        dx[:, S.ENERGY] = (omega * omega * omega) @ self._k_tau4
         return dx
 
     def rotor_power_w(self, omega_rad_s: np.ndarray) -> np.ndarray:

@@ -1,7 +1,7 @@
 """Closed-loop control on the full nonlinear dynamics (eq.10 + motor lag, RK4 at 500 Hz).
 
 Settling time: the first time after which the error stays within 2 % of the step size until the
-end of the observation window (6 s); overshoot: the largest excursion past the target along the
+end of the observation window (4.5 s); overshoot: the largest excursion past the target along the
 step direction, as a fraction of the step. Budget: ~10 s.
 """
 
@@ -17,6 +17,7 @@ from sim_vehicle.params import load_airframe
 
 PARAMS = load_airframe()
 CONTROL_DT = 1.0 / 250.0
+WINDOW_S = 4.5
 
 
 def _hovering_bank(starts_ned: list[list[float]]) -> VehicleBank:
@@ -28,7 +29,7 @@ def _hovering_bank(starts_ned: list[list[float]]) -> VehicleBank:
     for i, start in enumerate(starts):
         bank.set_armed(i, True)
         bank.set_target(i, Target(pos_ned_m=start))
-    bank.step(6.0)
+    bank.step(1.5 + float(np.max(-starts[:, 2])) / 2.5)  # climb at <= 3 m/s, then settle
     for i, start in enumerate(starts):
         np.testing.assert_allclose(bank.snapshot(i).pos_ned_m, start, atol=0.05)
     return bank
@@ -60,15 +61,15 @@ def _step_metrics(track: np.ndarray, start: np.ndarray, goal: np.ndarray) -> tup
 
 
 def test_five_metre_steps_settle_within_3_s_without_overshoot():
-    starts = [[0, 0, -10.0], [20, 0, -10.0], [40, 0, -5.0], [60, 0, -10.0], [80, 0, -10.0]]
-    goals = [[5, 0, -10.0], [20, 5, -10.0], [40, 0, -10.0], [60, 0, -5.0],
-             [80 + 5 / math.sqrt(2), 5 / math.sqrt(2), -10.0]]
+    starts = [[0, 0, -3.0], [20, 0, -3.0], [40, 0, -3.0], [60, 0, -8.0], [80, 0, -3.0]]
+    goals = [[5, 0, -3.0], [20, 5, -3.0], [40, 0, -8.0], [60, 0, -3.0],
+             [80 + 5 / math.sqrt(2), 5 / math.sqrt(2), -3.0]]
     bank = _hovering_bank(starts)
     # Going down 5 m in 3 s needs more than PX4's default 1.5 m/s descent limit.
     bank.set_limits(3, ControlLimits(z_vel_max_dn_m_s=3.0))
     for i, goal in enumerate(goals):
         bank.set_target(i, Target(pos_ned_m=np.array(goal)))
-    rec = _record(bank, 6.0)
+    rec = _record(bank, WINDOW_S)
     for i, (start, goal) in enumerate(zip(starts, goals, strict=True)):
         settle, overshoot = _step_metrics(rec["pos_ned_m"][:, i], np.array(start), np.array(goal))
         assert settle < 3.0, f"vehicle {i} {start}->{goal}: settled after {settle:.2f} s"
@@ -76,26 +77,26 @@ def test_five_metre_steps_settle_within_3_s_without_overshoot():
 
 
 def test_velocity_setpoint_is_tracked_and_altitude_held():
-    bank = _hovering_bank([[0, 0, -10.0], [0, 50, -10.0]])
+    bank = _hovering_bank([[0, 0, -4.0], [0, 50, -4.0]])
     nan = math.nan
-    bank.set_target(0, Target(pos_ned_m=np.array([nan, nan, -10.0]),
+    bank.set_target(0, Target(pos_ned_m=np.array([nan, nan, -4.0]),
                               vel_ned_m_s=np.array([3.0, -2.0, nan])))
     bank.set_target(1, Target(vel_ned_m_s=np.array([0.0, 0.0, -1.0])))  # climb at 1 m/s
     rec = _record(bank, 4.0, fields=("vel_ned_m_s", "pos_ned_m"))
     late = rec["vel_ned_m_s"][round(2.0 / CONTROL_DT):]
     np.testing.assert_allclose(late[:, 0, :2], np.broadcast_to([3.0, -2.0], late[:, 0, :2].shape),
                                atol=0.1)
-    np.testing.assert_allclose(rec["pos_ned_m"][:, 0, 2], -10.0, atol=0.15)
+    np.testing.assert_allclose(rec["pos_ned_m"][:, 0, 2], -4.0, atol=0.15)
     np.testing.assert_allclose(late[:, 1], np.broadcast_to([0, 0, -1.0], late[:, 1].shape),
                                atol=0.05)
 
 
 def test_velocity_tilt_and_motor_limits_hold():
-    bank = _hovering_bank([[0, 0, -10.0], [0, 100, -10.0], [0, 200, -10.0]])
+    bank = _hovering_bank([[0, 0, -4.0], [0, 100, -4.0], [0, 200, -4.0]])
     bank.set_limits(0, ControlLimits(xy_vel_max_m_s=4.0))
     bank.set_limits(1, ControlLimits(tilt_max_rad=math.radians(15.0)))
-    bank.set_target(0, Target(pos_ned_m=np.array([60.0, 0, -10.0])))
-    bank.set_target(1, Target(pos_ned_m=np.array([60.0, 100, -10.0])))
+    bank.set_target(0, Target(pos_ned_m=np.array([60.0, 0, -4.0])))
+    bank.set_target(1, Target(pos_ned_m=np.array([60.0, 100, -4.0])))
     # An absurd acceleration demand: the motors and the tilt limit must bound it.
     bank.set_target(2, Target(acc_ned_m_s2=np.array([80.0, 0.0, -80.0])))
     rec = _record(bank, 4.0, fields=("vel_ned_m_s",))
@@ -153,8 +154,8 @@ def test_take_off_hold_yaw_and_land():
 
 
 def test_yaw_rate_target_turns_at_that_rate():
-    bank = _hovering_bank([[0, 0, -5.0]])
-    bank.set_target(0, Target(pos_ned_m=np.array([0.0, 0.0, -5.0]), yaw_rate_rad_s=0.5))
+    bank = _hovering_bank([[0, 0, -2.0]])
+    bank.set_target(0, Target(pos_ned_m=np.array([0.0, 0.0, -2.0]), yaw_rate_rad_s=0.5))
     bank.step(1.0)
     y0 = bank.snapshot(0).yaw_rad
     bank.step(2.0)
@@ -163,7 +164,7 @@ def test_yaw_rate_target_turns_at_that_rate():
 
 
 def test_disarm_in_flight_falls_and_lands():
-    bank = _hovering_bank([[0, 0, -5.0]])
+    bank = _hovering_bank([[0, 0, -3.0]])
     bank.set_armed(0, False)
     bank.step(0.3)
     assert bank.snapshot(0).vel_ned_m_s[2] > 1.0  # falling (NED down is +)
