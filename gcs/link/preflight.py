@@ -1,0 +1,367 @@
+"""Preflight: telemetry rates (SET_MESSAGE_INTERVAL), failsafe parameters against the
+mission's policy, and a rate budget for serial radio links.
+
+Three parts, the first two pure (unit-tested with injected values), the last on the link:
+
+- :func:`budget_rates`: the telemetry and setpoint rates that fit a serial link. Bytes on the
+  wire are MAVLink 2 frames (12 bytes of header + CRC around the payload), 10 bits per byte
+  (8N1). A radio link is shared by both directions (SiK radios are time-division duplex), so
+  downlink telemetry, uplink setpoints and both heartbeats share ``utilisation × baud / 10``
+  bytes/s. When the wanted rates do not fit, every rate is scaled by one common factor
+  (never below its floor); when even the floors do not fit, :class:`BudgetError`.
+  One vehicle with position, attitude and setpoints at 50 Hz needs 7250 B/s: more than the
+  5760 B/s a 57600-baud radio carries.
+- :func:`evaluate_failsafe`: each failsafe parameter (PX4 ``COM_OF_LOSS_T``,
+  ``COM_OBL_RC_ACT``, ``NAV_DLL_ACT``, ``COM_DL_LOSS_T``; ArduPilot ``FS_GCS_ENABLE``,
+  ``FS_GCS_TIMEOUT``, ``GUID_TIMEOUT``) against a :class:`FailsafePolicy`, as findings.
+- :func:`run_preflight`: on the link, for many vehicles at once: set the message intervals,
+  read the parameters, and per the policy's :class:`PolicyAction` refuse
+  (:class:`PreflightRefused`), warn, or set the wanted values (confirmed by PARAM_VALUE).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import TYPE_CHECKING
+
+from gcs.errors import UserError
+from gcs.link.commands import CommandError
+from gcs.link.mavlink_env import mavlink
+
+if TYPE_CHECKING:
+    from gcs.link.link import GroundLink
+
+log = logging.getLogger(__name__)
+
+FRAME_OVERHEAD_B = 12  # MAVLink 2: 10 header bytes + 2 CRC (unsigned)
+BITS_PER_BYTE = 10  # 8N1 serial framing
+DEFAULT_UTILISATION = 0.8
+
+
+def frame_bytes(msg_id: int) -> int:
+    """Bytes of one MAVLink 2 frame of ``msg_id`` (full payload, unsigned)."""
+    cls = mavlink.mavlink_map[msg_id]
+    return cls.unpacker.size + FRAME_OVERHEAD_B
+
+
+# ------------------------------------------------------------------ telemetry rates
+@dataclass(frozen=True)
+class StreamNeed:
+    """A message the ground station wants at ``rate_hz``, and never below ``floor_hz``."""
+
+    msg_id: int
+    rate_hz: float
+    floor_hz: float
+
+    @property
+    def name(self) -> str:
+        return mavlink.mavlink_map[self.msg_id].msgname
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate_hz) and self.rate_hz >= self.floor_hz > 0):
+            raise ValueError(f"{self.name}: need rate ≥ floor > 0 Hz, got {self}")
+
+
+#: What the link uses: position for planning, attitude for yaw, state for landing/battery.
+DEFAULT_NEEDS: tuple[StreamNeed, ...] = (
+    StreamNeed(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 30.0, 4.0),
+    StreamNeed(mavlink.MAVLINK_MSG_ID_ATTITUDE, 10.0, 1.0),
+    StreamNeed(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0, 0.5),
+    StreamNeed(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0, 0.2),
+    StreamNeed(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 2.0, 0.5),
+)
+SETPOINT_FLOOR_HZ = 2.0  # PX4 leaves offboard below 2 Hz
+
+
+class BudgetError(UserError):
+    """Even the floor rates do not fit the link."""
+
+
+@dataclass(frozen=True)
+class RateBudget:
+    """Rates chosen for one link (Hz per message name) and the bytes/s they use."""
+
+    rates_hz: dict[int, float]
+    setpoint_hz: float
+    bytes_per_s: float
+    capacity_bytes_per_s: float  # inf for links without a baud rate
+    scale: float  # 1.0 = everything as wanted
+    vehicles: int
+
+    def describe(self) -> str:
+        names = ", ".join(f"{mavlink.mavlink_map[m].msgname} {r:.1f} Hz"
+                          for m, r in self.rates_hz.items())
+        if math.isinf(self.capacity_bytes_per_s):
+            return f"{self.vehicles} vehicle(s): {names}; setpoints {self.setpoint_hz:.1f} Hz"
+        verdict = "as wanted" if self.scale >= 1.0 else f"scaled ×{self.scale:.2f} to fit"
+        return (f"{self.vehicles} vehicle(s) on {self.capacity_bytes_per_s:.0f} B/s: {names}; "
+                f"setpoints {self.setpoint_hz:.1f} Hz; {self.bytes_per_s:.0f} B/s ({verdict})")
+
+
+def link_bytes_per_s(rates_hz: dict[int, float], setpoint_hz: float, vehicles: int) -> float:
+    """Bytes/s both ways for ``vehicles`` vehicles: telemetry, setpoints, two heartbeats."""
+    per_vehicle = sum(r * frame_bytes(m) for m, r in rates_hz.items())
+    per_vehicle += setpoint_hz * frame_bytes(mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED)
+    per_vehicle += 1.0 * frame_bytes(mavlink.MAVLINK_MSG_ID_HEARTBEAT)  # vehicle's heartbeat
+    gcs_heartbeat = 1.0 * frame_bytes(mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+    return vehicles * per_vehicle + gcs_heartbeat
+
+
+def budget_rates(needs: tuple[StreamNeed, ...], setpoint_hz: float, vehicles: int,
+                 baud: int | None, utilisation: float = DEFAULT_UTILISATION) -> RateBudget:
+    """Rates for ``vehicles`` vehicles sharing one link of ``baud`` (None = no limit)."""
+    if vehicles < 1:
+        raise ValueError(f"vehicles must be ≥ 1, got {vehicles}")
+    if not (0 < utilisation <= 1):
+        raise ValueError(f"utilisation must be in (0, 1], got {utilisation}")
+    wanted = {n.msg_id: n.rate_hz for n in needs}
+    sp_floor = min(SETPOINT_FLOOR_HZ, setpoint_hz)
+    if baud is None:
+        used = link_bytes_per_s(wanted, setpoint_hz, vehicles)
+        return RateBudget(wanted, setpoint_hz, used, math.inf, 1.0, vehicles)
+    capacity = utilisation * baud / BITS_PER_BYTE
+
+    def at(scale: float) -> tuple[dict[int, float], float]:
+        rates = {n.msg_id: max(n.floor_hz, scale * n.rate_hz) for n in needs}
+        return rates, max(sp_floor, scale * setpoint_hz)
+
+    rates, sp = at(1.0)
+    used = link_bytes_per_s(rates, sp, vehicles)
+    if used <= capacity:
+        return RateBudget(rates, sp, used, capacity, 1.0, vehicles)
+    floor_rates, floor_sp = at(0.0)
+    floor_used = link_bytes_per_s(floor_rates, floor_sp, vehicles)
+    if floor_used > capacity:
+        raise BudgetError(
+            f"{vehicles} vehicle(s) on {baud} baud: even the minimum rates need "
+            f"{floor_used:.0f} B/s but the link carries {capacity:.0f} B/s "
+            f"({utilisation:.0%} of {baud / BITS_PER_BYTE:.0f}); use fewer vehicles per radio "
+            "or a faster link")
+    lo, hi = 0.0, 1.0  # bytes/s grow monotonically with the scale: bisect for the largest fit
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if link_bytes_per_s(*at(mid), vehicles) <= capacity:
+            lo = mid
+        else:
+            hi = mid
+    rates, sp = at(lo)
+    return RateBudget(rates, sp, link_bytes_per_s(rates, sp, vehicles), capacity, lo, vehicles)
+
+
+# ------------------------------------------------------------------ failsafe policy
+class PolicyAction(Enum):
+    REFUSE = "refuse"  # any violation stops the mission before it starts
+    WARN = "warn"  # violations are reported, the mission goes on
+    SET = "set"  # violations are corrected by setting the wanted value (then re-checked)
+
+
+@dataclass(frozen=True)
+class ParamRule:
+    """One failsafe parameter: allowed values and the value to set when it is not allowed."""
+
+    name: str
+    allowed: Callable[[float], bool]
+    wanted: float
+    meaning: str  # what is allowed, for messages
+    param_type: int = mavlink.MAV_PARAM_TYPE_INT32
+
+
+@dataclass(frozen=True)
+class FailsafePolicy:
+    """What the mission needs of the vehicles' failsafes (seconds; PX4/ArduPilot codes).
+
+    Defaults suit a swarm without RC: offboard loss within ``offboard_loss_max_s`` leads to a
+    hold in place (PX4 COM_OBL_RC_ACT 5 Hold, or 4 Land), GCS link loss to a hold or land
+    (NAV_DLL_ACT 1 Hold or 3 Land), never to a return flight that would fly the whole fleet
+    to one home at one height; on ArduPilot the GCS failsafe lands (FS_GCS_ENABLE 5).
+    """
+
+    action: PolicyAction = PolicyAction.REFUSE
+    offboard_loss_max_s: float = 1.0
+    link_loss_max_s: float = 10.0
+    px4_offboard_loss_actions: tuple[int, ...] = (5, 4)  # first = the one to set
+    px4_link_loss_actions: tuple[int, ...] = (1, 3)
+    ardupilot_gcs_actions: tuple[int, ...] = (5,)
+
+    def rules(self, autopilot: str) -> tuple[ParamRule, ...]:
+        """The rules for ``autopilot`` ("px4" or "ardupilot")."""
+        if autopilot == "px4":
+            return (
+                _within("COM_OF_LOSS_T", self.offboard_loss_max_s, mavlink.MAV_PARAM_TYPE_REAL32),
+                _one_of("COM_OBL_RC_ACT", self.px4_offboard_loss_actions),
+                _one_of("NAV_DLL_ACT", self.px4_link_loss_actions),
+                _within("COM_DL_LOSS_T", self.link_loss_max_s, mavlink.MAV_PARAM_TYPE_INT32),
+            )
+        if autopilot == "ardupilot":
+            return (
+                _one_of("FS_GCS_ENABLE", self.ardupilot_gcs_actions),
+                _within("FS_GCS_TIMEOUT", self.link_loss_max_s, mavlink.MAV_PARAM_TYPE_REAL32),
+                _within("GUID_TIMEOUT", self.offboard_loss_max_s, mavlink.MAV_PARAM_TYPE_REAL32),
+            )
+        raise ValueError(f"no failsafe rules for autopilot {autopilot!r}")
+
+
+def _within(name: str, max_s: float, param_type: int) -> ParamRule:
+    wanted = max_s if param_type == mavlink.MAV_PARAM_TYPE_REAL32 else float(math.floor(max_s))
+    return ParamRule(name, lambda v: 0 < v <= max_s, wanted, f"in (0, {max_s:g}] s", param_type)
+
+
+def _one_of(name: str, codes: tuple[int, ...]) -> ParamRule:
+    allowed = frozenset(codes)
+    return ParamRule(name, lambda v: v in allowed, float(codes[0]),
+                     f"one of {sorted(allowed)}")
+
+
+class Verdict(Enum):
+    OK = "ok"
+    VIOLATION = "violation"
+    UNREADABLE = "unreadable"
+    CORRECTED = "corrected"
+
+
+@dataclass(frozen=True)
+class Finding:
+    sysid: int
+    param: str
+    value: float | None  # None when it could not be read
+    verdict: Verdict
+    meaning: str
+
+    def describe(self) -> str:
+        shown = "unreadable" if self.value is None else f"{self.value:g}"
+        return f"vehicle {self.sysid}: {self.param} = {shown} ({self.verdict.value}; " \
+               f"want {self.meaning})"
+
+
+def evaluate_failsafe(sysid: int, autopilot: str, values: dict[str, float | None],
+                      policy: FailsafePolicy) -> list[Finding]:
+    """Findings for every rule of ``autopilot``; ``values[name]`` None = could not be read."""
+    out = []
+    for rule in policy.rules(autopilot):
+        value = values.get(rule.name)
+        if value is None:
+            verdict = Verdict.UNREADABLE
+        else:
+            verdict = Verdict.OK if rule.allowed(value) else Verdict.VIOLATION
+        out.append(Finding(sysid, rule.name, value, verdict, rule.meaning))
+    return out
+
+
+class PreflightRefused(UserError):  # noqa: N818 (reads as the outcome)
+    """The vehicles' failsafes do not meet the mission's policy (action = refuse)."""
+
+    def __init__(self, findings: list[Finding]) -> None:
+        bad = "; ".join(f.describe() for f in findings)
+        super().__init__(f"preflight refused: {bad} (fix the parameters, or run with "
+                         "--failsafe set / --failsafe warn)")
+        self.findings = findings
+
+
+@dataclass
+class PreflightReport:
+    """What preflight did: the budget per link, failed rate requests, failsafe findings."""
+
+    budgets: dict[str, RateBudget] = field(default_factory=dict)
+    rate_failures: list[str] = field(default_factory=list)
+    findings: list[Finding] = field(default_factory=list)
+
+    @property
+    def problems(self) -> list[Finding]:
+        return [f for f in self.findings if f.verdict in (Verdict.VIOLATION, Verdict.UNREADABLE)]
+
+    def lines(self) -> list[str]:
+        out = [f"rates on {url}: {b.describe()}" for url, b in self.budgets.items()]
+        out += [f"rate request failed: {r}" for r in self.rate_failures]
+        out += [f.describe() for f in self.findings if f.verdict is not Verdict.OK]
+        return out
+
+
+# ------------------------------------------------------------------ on the link
+def plan_budgets(link: GroundLink, sysids: list[int],
+                 needs: tuple[StreamNeed, ...] = DEFAULT_NEEDS) -> dict[str, RateBudget]:
+    """One budget per link the vehicles speak on (serial links by their baud)."""
+    by_link: dict[str, list[int]] = {}
+    bauds: dict[str, int | None] = {}
+    for sysid in sysids:
+        route = link.network.route(sysid)
+        if route is None:
+            continue
+        spec = route.transport.spec
+        by_link.setdefault(spec.url, []).append(sysid)
+        bauds[spec.url] = spec.baud or None
+    rate = link.stream.rate_hz
+    return {url: budget_rates(needs, rate, len(ids), bauds[url]) for url, ids in by_link.items()}
+
+
+async def run_preflight(link: GroundLink, sysids: list[int], policy: FailsafePolicy,
+                        needs: tuple[StreamNeed, ...] = DEFAULT_NEEDS) -> PreflightReport:
+    """Rates, then failsafes, on every vehicle concurrently. Raises :class:`PreflightRefused`
+    (action REFUSE) or :class:`BudgetError`; otherwise returns the report."""
+    report = PreflightReport(budgets=plan_budgets(link, sysids, needs))
+    url_of = {s: r.transport.spec.url for s in sysids if (r := link.network.route(s))}
+    for url, budget in report.budgets.items():
+        if budget.setpoint_hz < link.stream.rate_hz:
+            log.warning("%s: setpoint stream %.1f Hz does not fit; the budget allows %.1f Hz",
+                        url, link.stream.rate_hz, budget.setpoint_hz)
+
+    async def one(sysid: int) -> None:
+        budget = report.budgets.get(url_of.get(sysid, ""))
+        if budget is not None:
+            await _set_rates(link, sysid, budget, report)
+        await _check_failsafe(link, sysid, policy, report)
+
+    await asyncio.gather(*(one(s) for s in sysids))
+    report.findings.sort(key=lambda f: (f.sysid, f.param))
+    if policy.action is PolicyAction.REFUSE and report.problems:
+        raise PreflightRefused(report.problems)
+    for line in report.lines():
+        log.warning("preflight: %s", line)
+    return report
+
+
+async def _set_rates(link: GroundLink, sysid: int, budget: RateBudget,
+                     report: PreflightReport) -> None:
+    vehicle = link.vehicle(sysid)
+    for msg_id, rate in budget.rates_hz.items():
+        try:
+            await vehicle.set_message_interval(msg_id, rate)
+        except CommandError as exc:
+            report.rate_failures.append(f"vehicle {sysid}: {mavlink.mavlink_map[msg_id].msgname} "
+                                        f"{rate:.1f} Hz: {exc}")
+
+
+async def _check_failsafe(link: GroundLink, sysid: int, policy: FailsafePolicy,
+                          report: PreflightReport) -> None:
+    vehicle = link.vehicle(sysid)
+    autopilot = vehicle.profile.name
+    rules = {r.name: r for r in policy.rules(autopilot)}
+    values: dict[str, float | None] = {}
+    for name in rules:
+        try:
+            values[name] = (await vehicle.param_read(name)).value
+        except CommandError:
+            values[name] = None
+    findings = evaluate_failsafe(sysid, autopilot, values, policy)
+    if policy.action is PolicyAction.SET:
+        fixed = []
+        for f in findings:
+            if f.verdict is not Verdict.VIOLATION:
+                fixed.append(f)
+                continue
+            rule = rules[f.param]
+            try:
+                got = (await vehicle.param_set(rule.name, rule.wanted)).value
+            except CommandError as exc:
+                log.warning("vehicle %d: setting %s failed: %s", sysid, rule.name, exc)
+                fixed.append(f)
+                continue
+            verdict = Verdict.CORRECTED if rule.allowed(got) else Verdict.VIOLATION
+            fixed.append(Finding(sysid, f.param, got, verdict,
+                                 f"{f.meaning}; was {f.value:g}"))
+        findings = fixed
+    report.findings.extend(findings)
