@@ -162,7 +162,8 @@ def vehicle_main(argv: list[str] | None = None) -> int:
 
 def fleet_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sim-fleet", description="N simulated vehicles.")
-    p.add_argument("--count", type=int, required=True, help="vehicles (instances 0..N-1)")
+    p.add_argument("--count", type=int, required=True, help="vehicles (instances F..F+N-1)")
+    p.add_argument("--first-instance", type=int, default=0, help="F: the first instance")
     p.add_argument("--per-process", type=int, default=None,
                    help="vehicles per process, batched (default: about 2 processes per core)")
     p.add_argument("--layout", default="grid", help="grid, line or csv:PATH (north,east,down)")
@@ -186,8 +187,9 @@ def fleet_main(argv: list[str] | None = None) -> int:
         homes = fleet_mod.layout(args.count, args.layout, args.spacing)
         per = args.per_process or fleet_mod.auto_per_process(args.count)
         clock = SimClock(time.monotonic() if args.epoch is None else args.epoch, args.speedup)
-        run = fleet_mod.Fleet(fleet_mod.plan(args.count, per, homes), clock.epoch_monotonic_s,
-                              clock.speedup, extra)
+        plans = [fleet_mod.ProcessPlan(p.first_instance + args.first_instance, p.homes_ned_m)
+                 for p in fleet_mod.plan(args.count, per, homes)]
+        run = fleet_mod.Fleet(plans, clock.epoch_monotonic_s, clock.speedup, extra)
         run.start()
     except SETUP_ERRORS as exc:
         print(f"sim-fleet: error: {exc}", file=sys.stderr)
