@@ -102,6 +102,22 @@ class Trajectory:
                 np.angle(np.exp(1j * (self.yaw_rad[k + 1] - self.yaw_rad[k])))))
         return Setpoint(t, np.array(pos), np.array(vel), np.array(acc), yaw)
 
+    def positions_at(self, t_s: np.ndarray) -> np.ndarray:
+        """(M, 3) positions at times ``t_s`` (M,), vectorised; the same Hermite curve as
+        :meth:`sample` (times clamped to the trajectory's span)."""
+        t = np.clip(np.asarray(t_s, float).reshape(-1), self.t_start_s, self.t_end_s)
+        if len(self.t_s) == 1:
+            return np.repeat(self.pos_ned_m, len(t), axis=0)
+        k = np.clip(np.searchsorted(self.t_s, t, side="right") - 1, 0, len(self.t_s) - 2)
+        h = (self.t_s[k + 1] - self.t_s[k])[:, None]
+        u = (t - self.t_s[k])[:, None] / h
+        h00 = 2 * u**3 - 3 * u**2 + 1
+        h10 = u**3 - 2 * u**2 + u
+        h01 = -2 * u**3 + 3 * u**2
+        h11 = u**3 - u**2
+        p, v = self.pos_ned_m, self.vel_ned_m_s
+        return h00 * p[k] + h10 * h * v[k] + h01 * p[k + 1] + h11 * h * v[k + 1]
+
     @classmethod
     def hold(cls, t_s: float, pos_ned_m: np.ndarray, duration_s: float = 1.0) -> Trajectory:
         """A trajectory that holds ``pos_ned_m`` from ``t_s`` for ``duration_s``."""

@@ -1,0 +1,287 @@
+"""Space-time reservation table on the common clock (see :mod:`.cells` for the conflict rule).
+
+Time is counted in *half-ticks*: ``2k`` is the instant of tick ``k`` and ``2k + 1`` the open
+interval between ticks ``k`` and ``k + 1``. A reserved path marks, per cell,
+
+- at ``2k`` the cells a stationary vehicle may not occupy at that instant (the footprint of the
+  separation cylinder around the path's cell), and
+- at ``2k + 1`` the cells where a vehicle *waiting* through the tick would be hit by the reserved
+  vehicle's move during it (the cylinder swept along the move, computed exactly).
+
+From these marks come each cell's *safe intervals* (maximal tick ranges a vehicle can stay in
+it). A vehicle that *moves* during a tick is checked exactly against every reserved vehicle near
+it at that tick (:meth:`ReservationTable.move_check`), which excludes vertex, swap, crossing and
+rim-clipping conflicts. A path's last cell is held for ever (the vehicle waits at its goal).
+
+Moving obstacles with known scripted paths are reserved too (:class:`ObstacleLayer`): the cells
+within reach of the obstacle during a tick (inflated by the vehicle radius, the margin, the
+half-move and the obstacle's own travel between samples) are unusable for waits and moves.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs.global_planning.multi.cells import MOVE_OF, MOVES, SQRT3, CellSeparation, MultiGrid
+from gcs.model.world import MovingObstacle
+
+INF = 1 << 60  # "for ever", in ticks or half-ticks
+_TICK_BITS = 22  # move_block keys are (flat << _TICK_BITS) | tick
+MOVE_OK, MOVE_BLOCKED, MOVE_BLOCKED_FOREVER = 0, 1, 2
+_MOVE_T = [tuple(int(v) for v in m) for m in MOVES]
+Cell = tuple[int, int, int]
+
+
+def _runs(flat: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Compress (flat, half-tick) marks into per-cell runs of consecutive half-ticks."""
+    if len(flat) == 0:
+        e = np.zeros(0, np.int64)
+        return e, e, e
+    order = np.lexsort((half, flat))
+    f, h = flat[order], half[order]
+    keep = np.ones(len(f), bool)
+    keep[1:] = (f[1:] != f[:-1]) | (h[1:] != h[:-1])
+    f, h = f[keep], h[keep]
+    new = np.ones(len(f), bool)
+    new[1:] = (f[1:] != f[:-1]) | (h[1:] != h[:-1] + 1)
+    starts = np.flatnonzero(new)
+    ends = np.append(starts[1:], len(f)) - 1
+    return f[starts], h[starts], h[ends]
+
+
+def _free_intervals(marks: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Tick ranges [a, b] whose half-ticks 2a … 2b avoid every (h0, h1) run of ``marks``."""
+    out: list[tuple[int, int]] = []
+    free_from = 0
+    for h0, h1 in sorted(marks):
+        if h0 > free_from:
+            a, b = (free_from + 1) // 2, (h0 - 1) // 2
+            if a <= b:
+                out.append((a, b))
+        free_from = max(free_from, h1 + 1)
+        if free_from >= INF:
+            break
+    if free_from < INF:
+        out.append(((free_from + 1) // 2, INF))
+    return out
+
+
+def _in_grid(cells: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
+    return np.all((cells >= 0) & (cells < np.array(shape)), axis=1)
+
+
+def _flat(cells: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
+    _, ny, nz = shape
+    return (cells[:, 0] * ny + cells[:, 1]) * nz + cells[:, 2]
+
+
+@dataclass(frozen=True)
+class ObstacleLayer:
+    """Moving obstacles reserved on the leg's clock: tick ``k`` is at ``t0_s + k·tick_s``.
+
+    ``marks`` maps a flat cell to its blocked half-tick runs; ``move_block`` holds
+    ``(flat << 22) | k`` for cells no move may start or end in during tick ``k``. Ticks at or
+    beyond ``horizon_ticks`` are not reserved (the planner must stay within the horizon).
+    """
+
+    marks: dict[int, list[tuple[int, int]]]
+    move_block: frozenset[int]
+    horizon_ticks: int
+    cache: dict[int, list[tuple[int, int]]] = field(default_factory=dict, repr=False,
+                                                    compare=False)
+
+    @classmethod
+    def empty(cls) -> ObstacleLayer:
+        return cls({}, frozenset(), 0)
+
+    @classmethod
+    def build(cls, grid: MultiGrid, moving: Sequence[MovingObstacle], vehicle_radius_m: float,
+              margin_m: float, t0_s: float, tick_s: float, horizon_ticks: int,
+              samples_per_tick: int = 4) -> ObstacleLayer:
+        """Reserve ``moving`` for ``horizon_ticks`` ticks of ``tick_s`` s from ``t0_s``."""
+        if not moving or horizon_ticks <= 0:
+            return cls.empty()
+        if horizon_ticks >= 1 << _TICK_BITS:
+            raise ValueError(f"obstacle horizon {horizon_ticks} ticks is too long")
+        res = grid.resolution_m
+        origin = grid.voxels.origin_ned_m
+        shape = np.array(grid.shape)
+        flats, ticks, blocks = [], [], []
+        for ob in moving:
+            step_m = ob.speed_m_s * tick_s / samples_per_tick
+            pad = vehicle_radius_m + margin_m + 0.5 * SQRT3 * res + 0.5 * step_m
+            n_s = samples_per_tick
+            times = t0_s + tick_s * np.arange(horizon_ticks * n_s + 1) / n_s
+            for k in range(horizon_ticks):
+                shapes = [ob.shape_at(float(t)) for t in times[k * n_s:(k + 1) * n_s + 1]]
+                boxes = [sh.aabb() for sh in shapes]
+                lo = np.min([b[0] for b in boxes], axis=0)
+                hi = np.max([b[1] for b in boxes], axis=0)
+                i_lo = np.maximum(np.floor((lo - pad - origin) / res - 0.5), 0).astype(int)
+                i_hi = np.minimum(np.ceil((hi + pad - origin) / res - 0.5), shape - 1).astype(int)
+                if np.any(i_hi < i_lo):
+                    continue
+                ax = [np.arange(i_lo[a], i_hi[a] + 1) for a in range(3)]
+                cells = np.array(np.meshgrid(*ax, indexing="ij")).reshape(3, -1).T
+                centres = grid.centres(cells)
+                near = np.zeros(len(cells), bool)
+                for sh in shapes:
+                    near |= sh.signed_distance(centres) < pad
+                f = _flat(cells[near], grid.shape)
+                blocks.append((f << _TICK_BITS) | k)
+                flats.append(f)
+                ticks.append(np.full(len(f), k, np.int64))
+        marks: dict[int, list[tuple[int, int]]] = {}
+        if flats:
+            # A run of ticks k0..k1 blocks the half-ticks 2·k0 … 2·k1 + 2.
+            f, k0, k1 = _runs(np.concatenate(flats), np.concatenate(ticks))
+            for a, b, c in zip(f.tolist(), (2 * k0).tolist(), (2 * k1 + 2).tolist(), strict=True):
+                marks.setdefault(a, []).append((b, c))
+        block = frozenset(np.concatenate(blocks).tolist()) if blocks else frozenset()
+        return cls(marks, block, horizon_ticks)
+
+
+class ReservationTable:
+    """Reserved space-time paths of some vehicles on ``grid`` under the rule ``sep``."""
+
+    def __init__(self, grid: MultiGrid, sep: CellSeparation,
+                 obstacles: ObstacleLayer | None = None) -> None:
+        self.grid = grid
+        self.sep = sep
+        self.obstacles = obstacles or ObstacleLayer.empty()
+        self._marks: dict[int, list[tuple[int, int]]] = {}
+        self._cache: dict[int, list[tuple[int, int]]] = {}
+        self._ticks: list[dict[tuple[int, int, int], list[tuple[int, ...]]]] = []
+        self._holds: dict[tuple[int, int, int], list[tuple[int, int, int, int]]] = {}
+        self.paths: dict[int, tuple[int, list[Cell]]] = {}
+        self._bw, self._bt = sep.wide, sep.tall
+
+    @property
+    def last_tick(self) -> int:
+        """After this tick only holds (stationary vehicles) and no obstacles remain reserved."""
+        return max(len(self._ticks), self.obstacles.horizon_ticks)
+
+    # ---- reserving -------------------------------------------------------------------------
+    def add_path(self, agent: int, cells: Sequence[Cell], t0: int = 0) -> None:
+        """Reserve ``cells[k]`` at tick ``t0 + k`` (consecutive cells are equal or 26-adjacent),
+        then the last cell for ever."""
+        if agent in self.paths:
+            raise ValueError(f"agent {agent} already has a reserved path")
+        p = np.asarray(cells, np.int64).reshape(-1, 3)
+        moves = np.diff(p, axis=0)
+        if len(moves) and np.abs(moves).max() > 1:
+            raise ValueError(f"agent {agent}: path has a jump of more than one cell")
+        self.paths[agent] = (t0, [tuple(int(x) for x in c) for c in p])
+        sep, shape = self.sep, self.grid.shape
+        n_moves = len(moves)
+        parts_c, parts_h = [], []
+        if n_moves:
+            fp = p[:n_moves, None, :] + sep.footprint[None, :, :]
+            parts_c.append(fp.reshape(-1, 3))
+            parts_h.append(np.repeat(2 * (t0 + np.arange(n_moves)), len(sep.footprint)))
+            m_idx = np.array([MOVE_OF[tuple(int(x) for x in m)] for m in moves])
+            for mi in np.unique(m_idx):
+                ks = np.flatnonzero(m_idx == mi)
+                sw = sep.sweep[mi]
+                parts_c.append((p[ks, None, :] + sw[None, :, :]).reshape(-1, 3))
+                parts_h.append(np.repeat(2 * (t0 + ks) + 1, len(sw)))
+        touched: list[int] = []
+        if parts_c:
+            c = np.vstack(parts_c)
+            h = np.concatenate(parts_h)
+            ok = _in_grid(c, shape)
+            f, h0, h1 = _runs(_flat(c[ok], shape), h[ok])
+            for a, b, e in zip(f.tolist(), h0.tolist(), h1.tolist(), strict=True):
+                self._marks.setdefault(a, []).append((b, e))
+                touched.append(a)
+        hold = p[-1][None, :] + sep.footprint
+        hold = hold[_in_grid(hold, shape)]
+        t_end = t0 + n_moves
+        for a in _flat(hold, shape).tolist():
+            self._marks.setdefault(a, []).append((2 * t_end, INF))
+            touched.append(a)
+        for a in touched:
+            self._cache.pop(a, None)
+        # Entries for the exact move checks, in every bucket a conflict could reach.
+        while len(self._ticks) < t_end:
+            self._ticks.append({})
+        for k in range(n_moves):
+            x, y, z = (int(v) for v in p[k])
+            mx, my, mz = (int(v) for v in moves[k])
+            entry = (x, y, z, mx, my, mz)
+            for b in self._buckets(x, y, z):
+                self._ticks[t0 + k].setdefault(b, []).append(entry)
+        x, y, z = (int(v) for v in p[-1])
+        for b in self._buckets(x, y, z):
+            self._holds.setdefault(b, []).append((x, y, z, t_end))
+
+    def _buckets(self, x: int, y: int, z: int) -> list[tuple[int, int, int]]:
+        rh, rz, bw, bt = self.sep.rh, self.sep.rz, self._bw, self._bt
+        return [(i, j, k)
+                for i in range((x - rh) // bw, (x + rh) // bw + 1)
+                for j in range((y - rh) // bw, (y + rh) // bw + 1)
+                for k in range((z - rz) // bt, (z + rz) // bt + 1)]
+
+    # ---- queries ---------------------------------------------------------------------------
+    def safe_intervals(self, flat: int) -> list[tuple[int, int]]:
+        """Sorted maximal tick ranges ``[a, b]`` (b may be INF) in which a vehicle may wait in
+        cell ``flat`` (static obstacles are the grid's business, not the table's)."""
+        got = self._cache.get(flat)
+        if got is not None:
+            return got
+        own = self._marks.get(flat)
+        if own is None:  # only obstacles here: their intervals are shared by every table
+            got = self.obstacles.cache.get(flat)
+            if got is None:
+                got = _free_intervals(self.obstacles.marks.get(flat, []))
+                self.obstacles.cache[flat] = got
+            self._cache[flat] = got
+            return got
+        got = _free_intervals(own + self.obstacles.marks.get(flat, []))
+        self._cache[flat] = got
+        return got
+
+    def interval_at(self, flat: int, t: int) -> int:
+        """Index of the safe interval of ``flat`` containing tick ``t``, or -1."""
+        ivs = self.safe_intervals(flat)
+        i = bisect.bisect_right(ivs, (t, INF)) - 1
+        if i >= 0 and ivs[i][0] <= t <= ivs[i][1]:
+            return i
+        return -1
+
+    def move_check(self, x: int, y: int, z: int, mi: int, k: int, flat: int,
+                   n_flat: int) -> int:
+        """May a vehicle at cell (x, y, z) (flat index ``flat``) make move ``mi`` to ``n_flat``
+        during tick ``k``? Checks, exactly, every reserved vehicle and the moving obstacles (not
+        the instants' safe intervals). Returns MOVE_OK, MOVE_BLOCKED, or MOVE_BLOCKED_FOREVER
+        when a vehicle holding its goal blocks it (then no later tick can work either)."""
+        ax, ay, az = _MOVE_T[mi]
+        sep = self.sep
+        rh, rz, w, t, tab = sep.rh, sep.rz, sep.wide, sep.tall, sep.table
+        bucket = (x // self._bw, y // self._bw, z // self._bt)
+        for ex, ey, ez, t_hold in self._holds.get(bucket, ()):
+            dx, dy, dz = ex - x, ey - y, ez - z
+            if -rh <= dx <= rh and -rh <= dy <= rh and -rz <= dz <= rz:
+                key = (((dx + rh) * w + dy + rh) * t + dz + rz) * 125 \
+                    + (2 - ax) * 25 + (2 - ay) * 5 + 2 - az
+                if tab[key]:
+                    if t_hold <= k:
+                        return MOVE_BLOCKED_FOREVER
+                    return MOVE_BLOCKED
+        blocks = self.obstacles.move_block
+        if blocks and k < self.obstacles.horizon_ticks and (
+                ((flat << _TICK_BITS) | k) in blocks or ((n_flat << _TICK_BITS) | k) in blocks):
+            return MOVE_BLOCKED
+        if k < len(self._ticks):
+            for ex, ey, ez, bx, by, bz in self._ticks[k].get(bucket, ()):
+                dx, dy, dz = ex - x, ey - y, ez - z
+                if -rh <= dx <= rh and -rh <= dy <= rh and -rz <= dz <= rz:
+                    key = (((dx + rh) * w + dy + rh) * t + dz + rz) * 125 \
+                        + (bx - ax + 2) * 25 + (by - ay + 2) * 5 + bz - az + 2
+                    if tab[key]:
+                        return MOVE_BLOCKED
+        return MOVE_OK

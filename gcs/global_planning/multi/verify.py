@@ -1,0 +1,177 @@
+"""Independent check of a multi-vehicle plan: sample every trajectory densely, measure.
+
+Reports the minimum pairwise separation in the separation spec's metric
+(``max(d_h/horizontal_m, |d_z|/vertical_m)``, ≥ 1 means separated), the minimum clearance of
+any vehicle centre from the static obstacles (exact primitives) and from the moving obstacles at
+their position at the sample time, and every offending pair / vehicle with its worst time.
+Between samples the metric can change at most by ``lipschitz · dt/2`` (from the sampled relative
+speeds), reported as ``min_ratio_lower_bound``. It uses only :mod:`gcs.model`, not the planner.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs.model.separation import SeparationSpec
+from gcs.model.trajectory import Trajectory
+from gcs.model.world import World
+
+
+@dataclass(frozen=True)
+class PairConflict:
+    """Vehicles ``i`` < ``j`` closer than the spec; worst ``ratio`` at ``t_s``."""
+
+    i: int
+    j: int
+    t_s: float
+    ratio: float
+
+
+@dataclass(frozen=True)
+class ClearanceViolation:
+    """Vehicle ``vehicle`` within ``clearance_m`` of obstacle ``obstacle`` at ``t_s``."""
+
+    vehicle: int
+    obstacle: str
+    t_s: float
+    clearance_m: float
+
+
+@dataclass(frozen=True)
+class Verification:
+    min_ratio: float
+    min_ratio_pair: tuple[int, int]
+    min_ratio_t_s: float
+    min_ratio_lower_bound: float
+    min_static_clearance_m: float
+    min_moving_clearance_m: float
+    required_clearance_m: float
+    conflicts: tuple[PairConflict, ...]
+    clearance_violations: tuple[ClearanceViolation, ...]
+    out_of_bounds: tuple[int, ...]
+    sample_dt_s: float
+    n_samples: int
+
+    @property
+    def min_clearance_m(self) -> float:
+        return min(self.min_static_clearance_m, self.min_moving_clearance_m)
+
+    @property
+    def ok(self) -> bool:
+        return (not self.conflicts and not self.clearance_violations
+                and not self.out_of_bounds and self.min_ratio >= 1.0)
+
+    def summary(self) -> dict:
+        """JSON-ready summary (units in the key names)."""
+        return {
+            "ok": self.ok,
+            "conflicts": len(self.conflicts),
+            "min_separation_ratio": self.min_ratio,
+            "min_separation_ratio_lower_bound": self.min_ratio_lower_bound,
+            "min_separation_pair": list(self.min_ratio_pair),
+            "min_separation_t_s": self.min_ratio_t_s,
+            "min_static_clearance_m": self.min_static_clearance_m,
+            "min_moving_clearance_m": self.min_moving_clearance_m,
+            "required_clearance_m": self.required_clearance_m,
+            "clearance_violations": len(self.clearance_violations),
+            "out_of_bounds_vehicles": list(self.out_of_bounds),
+            "sample_dt_s": self.sample_dt_s,
+            "samples": self.n_samples,
+            "offending_pairs": [
+                {"i": c.i, "j": c.j, "t_s": c.t_s, "ratio": c.ratio} for c in self.conflicts[:50]],
+            "offending_clearances": [
+                {"vehicle": c.vehicle, "obstacle": c.obstacle, "t_s": c.t_s,
+                 "clearance_m": c.clearance_m} for c in self.clearance_violations[:50]],
+        }
+
+
+def _pairwise(pos: np.ndarray, times: np.ndarray, spec: SeparationSpec, chunk: int):
+    """Per pair, the minimum ratio over all samples and its sample index."""
+    n, s, _ = pos.shape
+    best = np.full((n, n), np.inf)
+    at = np.zeros((n, n), np.int64)
+    for lo in range(0, s, chunk):
+        p = pos[:, lo:lo + chunk]  # (n, c, 3)
+        d = p[:, None] - p[None, :]  # (n, n, c, 3)
+        r = np.maximum(np.hypot(d[..., 0], d[..., 1]) / spec.horizontal_m,
+                       np.abs(d[..., 2]) / spec.vertical_m)
+        arg = r.argmin(axis=2)
+        val = np.take_along_axis(r, arg[..., None], axis=2)[..., 0]
+        better = val < best
+        best[better] = val[better]
+        at[better] = arg[better] + lo
+    best[np.arange(n), np.arange(n)] = np.inf
+    return best, at
+
+
+def verify(trajs: Sequence[Trajectory], spec: SeparationSpec, world: World, *,
+           sample_dt_s: float = 0.02, required_clearance_m: float | None = None,
+           ground_tolerance_m: float = 1e-6) -> Verification:
+    """Sample ``trajs`` every ``sample_dt_s`` over their joint span (each clamped to its own
+    span, i.e. holding its end point) and measure separation and clearance.
+
+    ``required_clearance_m`` defaults to the vehicle radius. Vehicles may touch the ground
+    (z = 0, spawn and landing) but not leave the bounds by more than ``ground_tolerance_m``.
+    """
+    if not trajs:
+        raise ValueError("no trajectories to verify")
+    need = spec.vehicle_radius_m if required_clearance_m is None else required_clearance_m
+    t0 = min(t.t_start_s for t in trajs)
+    t1 = max(t.t_end_s for t in trajs)
+    times = np.append(np.arange(t0, t1, sample_dt_s), t1)
+    pos = np.stack([t.positions_at(times) for t in trajs])  # (n, s, 3)
+    n, s, _ = pos.shape
+    chunk = max(1, int(4_000_000 // max(n * n, 1)))
+    best, at = _pairwise(pos, times, spec, chunk)
+    flat = int(np.argmin(best))
+    i, j = divmod(flat, n)
+    min_ratio = float(best[i, j]) if n > 1 else float("inf")
+    conflicts = []
+    if n > 1:
+        ii, jj = np.nonzero(np.triu(best < 1.0, 1))
+        for a, b in zip(ii.tolist(), jj.tolist(), strict=True):
+            conflicts.append(PairConflict(a, b, float(times[at[a, b]]), float(best[a, b])))
+        conflicts.sort(key=lambda c: c.ratio)
+    # Lipschitz bound of the metric between samples.
+    if s > 1:
+        vel = np.diff(pos, axis=1) / np.diff(times)[None, :, None]
+        vh = float(np.hypot(vel[..., 0], vel[..., 1]).max())
+        vz = float(np.abs(vel[..., 2]).max())
+        lip = max(2 * vh / spec.horizontal_m, 2 * vz / spec.vertical_m)
+    else:
+        lip = 0.0
+    lower = min_ratio - lip * sample_dt_s / 2
+    # Clearance from static obstacles (exact primitives).
+    viol: list[ClearanceViolation] = []
+    pts = pos.reshape(-1, 3)
+    static = world.static_distance(pts).reshape(n, s) if world.obstacles else np.full((n, s),
+                                                                                      np.inf)
+    min_static = float(static.min())
+    for v in np.flatnonzero(static.min(axis=1) < need).tolist():
+        k = int(static[v].argmin())
+        viol.append(ClearanceViolation(v, "static", float(times[k]), float(static[v, k])))
+    # Moving obstacles at their own position at each sample time.
+    min_moving = float("inf")
+    for ob in world.moving:
+        worst = np.full(n, np.inf)
+        worst_t = np.zeros(n)
+        for k in range(s):
+            d = ob.shape_at(float(times[k])).signed_distance(pos[:, k])
+            better = d < worst
+            worst[better] = d[better]
+            worst_t[better] = times[k]
+        min_moving = min(min_moving, float(worst.min()))
+        for v in np.flatnonzero(worst < need).tolist():
+            viol.append(ClearanceViolation(v, ob.name, float(worst_t[v]), float(worst[v])))
+    inside = world.bounds.contains(pts, margin_m=-ground_tolerance_m).reshape(n, s)
+    oob = tuple(np.flatnonzero(~inside.all(axis=1)).tolist())
+    return Verification(
+        min_ratio=min_ratio, min_ratio_pair=(min(i, j), max(i, j)) if n > 1 else (-1, -1),
+        min_ratio_t_s=float(times[at[i, j]]) if n > 1 else float("nan"),
+        min_ratio_lower_bound=lower, min_static_clearance_m=min_static,
+        min_moving_clearance_m=min_moving, required_clearance_m=need,
+        conflicts=tuple(conflicts), clearance_violations=tuple(viol), out_of_bounds=oob,
+        sample_dt_s=sample_dt_s, n_samples=s)
