@@ -241,6 +241,12 @@ class Network:
                 for k in [k for k, r in self._routes.items() if r.sysid == sysid]:
                     del self._routes[k]
                 del self._by_sysid[sysid]
+                route = self._new_route(key, transport, address, now)
+                if route.compid == other.compid:
+                    route.heartbeat = other.heartbeat
+                log.info("sysid %d moved from %s to %s", sysid, other.link_name, here)
+                self._emit(VehicleBack(sysid, now - other.liveness.last_heard_s))
+                return route
             else:
                 self.dropped_duplicates += 1
                 if (sysid, here) not in self._duplicates_seen:
@@ -249,9 +255,14 @@ class Network:
                                 other.link_name, here)
                     self._emit(DuplicateSysid(sysid, other.link_name, here))
                 return None
-        route = Route(sysid, key[1], transport, address, Liveness(now, self.config.lost_after_s))
+        return self._new_route(key, transport, address, now)
+
+    def _new_route(self, key: tuple[int, int], transport: Transport, address: Address,
+                   now: float) -> Route:
+        route = Route(key[0], key[1], transport, address,
+                      Liveness(now, self.config.lost_after_s))
         self._routes[key] = route
-        self._by_sysid.setdefault(sysid, route)
+        self._by_sysid.setdefault(key[0], route)
         return route
 
     def _discovered(self, route: Route, msg: mavlink.MAVLink_message) -> None:

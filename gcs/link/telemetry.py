@@ -17,7 +17,7 @@ import numpy as np
 
 from gcs.clock import SharedClock
 from gcs.link import codec
-from gcs.link.autopilots.base import AutopilotProfile
+from gcs.link.autopilots.base import AutopilotProfile, TakeoffSite
 from gcs.link.frames import FrameOffsets
 from gcs.link.network import Network, Route
 from gcs.link.samples import (
@@ -66,7 +66,8 @@ class VehicleTelemetry:
 
 
 class _Record:
-    __slots__ = ("armed", "attitude", "battery", "landed", "mode", "pos", "route", "t_s")
+    __slots__ = ("armed", "attitude", "battery", "glob", "home", "landed", "mode", "pos", "route",
+                 "t_s")
 
     def __init__(self, route: Route) -> None:
         self.route = route
@@ -74,6 +75,8 @@ class _Record:
         self.pos: LocalPosition | None = None
         self.attitude: Attitude | None = None
         self.battery: Battery | None = None
+        self.home: HomePosition | None = None
+        self.glob: GlobalPosition | None = None
         self.mode = ""
         self.armed = False
         self.landed = LandedState.UNKNOWN
@@ -118,7 +121,7 @@ class Telemetry:
             fleet = own + offset if offset is not None else _NAN3
         att = rec.attitude
         bat = rec.battery
-        route = rec.route
+        route = self.network.route(sysid) or rec.route  # follows a vehicle that moved
         mono_silence = self.network.monotonic() - route.liveness.last_heard_s
         last_heard = self.clock.now_s() - mono_silence * self.clock.speedup
         return VehicleTelemetry(
@@ -127,6 +130,19 @@ class Telemetry:
             att.yaw_rad if att else math.nan, rec.mode, rec.armed, rec.landed,
             bat.voltage_v if bat else math.nan, bat.remaining_frac if bat else math.nan,
             last_heard, self.profile_of(sysid).name)
+
+    def home(self, sysid: int) -> HomePosition | None:
+        """The latest HOME_POSITION of ``sysid`` (None until one arrived)."""
+        rec = self._records.get(sysid)
+        return None if rec is None else rec.home
+
+    def takeoff_site(self, sysid: int) -> TakeoffSite | None:
+        """Home altitude, current latitude/longitude and yaw, when all are known."""
+        rec = self._records.get(sysid)
+        if rec is None or rec.home is None or rec.glob is None or rec.attitude is None:
+            return None
+        geo = rec.glob.geo
+        return TakeoffSite(rec.home.geo.alt_m, geo.lat_deg, geo.lon_deg, rec.attitude.yaw_rad)
 
     def snapshots(self) -> dict[int, VehicleTelemetry]:
         return {s: snap for s in self._records if (snap := self.snapshot(s)) is not None}
@@ -194,9 +210,11 @@ class Telemetry:
             self._notify(route.sysid)
 
     def _on_home(self, route: Route, home: HomePosition) -> None:
+        self._record(route).home = home
         self.frames.on_home(route.sysid, home)
 
     def _on_global(self, route: Route, glob: GlobalPosition) -> None:
-        rec = self._records.get(route.sysid)
-        if rec is not None and rec.pos is not None:
+        rec = self._record(route)
+        rec.glob = glob
+        if rec.pos is not None:
             self.frames.on_global(route.sysid, glob, rec.pos.pos_own_ned_m)

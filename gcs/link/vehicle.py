@@ -74,8 +74,18 @@ class Vehicle:
         return await self.command(self.profile.set_mode_command(mode))
 
     async def takeoff(self, height_m: float) -> None:
-        """Take off to ``height_m`` metres above home with the autopilot's own recipe."""
-        await self.run_steps(self.profile.takeoff_steps(height_m))
+        """Take off to ``height_m`` metres above home with the autopilot's own recipe (given
+        the home altitude, position and heading from telemetry when known)."""
+        telemetry = self.link.telemetry
+        site = telemetry.takeoff_site(self.sysid)
+        if site is None and telemetry.home(self.sysid) is None:
+            await self.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+            loop = asyncio.get_running_loop()
+            deadline = loop.time() + self.link.commands.retry.timeout_s * 2
+            while site is None and loop.time() < deadline:
+                await asyncio.sleep(0.02)
+                site = telemetry.takeoff_site(self.sysid)
+        await self.run_steps(self.profile.takeoff_steps(height_m, site))
 
     async def land(self) -> None:
         await self.run_steps(self.profile.land_steps())

@@ -75,3 +75,55 @@ class RawPeer:
 
     def close(self) -> None:
         self.sock.close()
+
+
+class SimProcess:
+    """One ``sim-vehicle`` process (the real simulated vehicle), stopped by PID."""
+
+    def __init__(self, instance: int, peer_port: int, *extra: str, epoch: float | None = None):
+        import json
+        import select
+        import subprocess
+        import sys
+        from pathlib import Path
+
+        exe = Path(sys.executable).with_name("sim-vehicle")
+        cmd = [str(exe), "--instance", str(instance), "--bind-port", "0",
+               "--peer-port", str(peer_port), *extra]
+        if epoch is not None:
+            cmd += ["--epoch", repr(epoch)]
+        self.instance = instance
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True)
+        ready, _, _ = select.select([self.proc.stdout], [], [], 10.0)
+        line = self.proc.stdout.readline() if ready else ""
+        if not line.startswith("{"):
+            self.stop()
+            raise RuntimeError(f"sim-vehicle {instance} did not start: {line!r} "
+                               f"{self.proc.stderr.read()[-500:]!r}")
+        self.ready = json.loads(line)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def stop(self) -> None:
+        import signal
+        import subprocess
+
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5.0)
+        for stream in (self.proc.stdout, self.proc.stderr):
+            if stream is not None:
+                stream.close()
+
+    def kill(self) -> None:
+        """SIGKILL (a crash): no goodbye on the link."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5.0)

@@ -18,6 +18,7 @@ from gcs.link.autopilots.base import (
     Intent,
     ParamSpec,
     Step,
+    TakeoffSite,
     UnknownModeError,
 )
 from gcs.link.autopilots.px4 import PX4Profile
@@ -64,6 +65,7 @@ __all__ = [
     "PX4Profile",
     "ParamSpec",
     "Step",
+    "TakeoffSite",
     "UnknownModeError",
     "profile_for",
     "profile_named",

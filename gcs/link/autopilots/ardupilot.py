@@ -12,6 +12,7 @@ from gcs.link.autopilots.base import (
     CommandSpec,
     Intent,
     Step,
+    TakeoffSite,
     UnknownModeError,
 )
 from gcs.link.mavlink_env import mavlink
@@ -62,7 +63,7 @@ class ArduPilotCopterProfile(AutopilotProfile):
             mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODES[mode]
         )
 
-    def takeoff_steps(self, height_m: float) -> list[Step]:
+    def takeoff_steps(self, height_m: float, site: TakeoffSite | None = None) -> list[Step]:
         if not height_m > 0:
             raise ValueError(f"takeoff height_m must be > 0, got {height_m!r}")
         return [

@@ -56,6 +56,20 @@ class ParamSpec:
 Step = CommandSpec | ParamSpec
 
 
+@dataclass(frozen=True)
+class TakeoffSite:
+    """Where the vehicle stands, for takeoff commands that need absolute values."""
+
+    home_amsl_m: float  # home altitude above mean sea level (HOME_POSITION)
+    lat_deg: float  # current position (GLOBAL_POSITION_INT)
+    lon_deg: float
+    yaw_rad: float  # current heading (ATTITUDE)
+
+    def is_finite(self) -> bool:
+        return all(math.isfinite(v) for v in (self.home_amsl_m, self.lat_deg, self.lon_deg,
+                                              self.yaw_rad))
+
+
 class UnknownModeError(ValueError):
     """A mode name the profile does not know."""
 
@@ -81,8 +95,9 @@ class AutopilotProfile(ABC):
         """The DO_SET_MODE that switches to ``mode``; raises :class:`UnknownModeError`."""
 
     @abstractmethod
-    def takeoff_steps(self, height_m: float) -> list[Step]:
-        """Steps that take an armed vehicle to ``height_m`` above home (metres, > 0)."""
+    def takeoff_steps(self, height_m: float, site: TakeoffSite | None = None) -> list[Step]:
+        """Steps that take an armed vehicle to ``height_m`` above home (metres, > 0).
+        ``site`` (when telemetry knows it) lets a recipe give absolute values."""
 
     def land_steps(self) -> list[Step]:
         """Steps that land the vehicle where it is."""

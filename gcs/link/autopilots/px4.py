@@ -2,9 +2,11 @@
 
 DO_SET_MODE takes param1 = 1 (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), param2 = main mode,
 param3 = sub mode; Commander casts these to uint8, so never pass the packed word.
-Takeoff: MIS_TAKEOFF_ALT is set, then the mode switches to AUTO.TAKEOFF, which climbs to that
-height above home where the vehicle is and then holds. (NAV_TAKEOFF would need NaN
-parameters for "here, current yaw" or an AMSL altitude; the mode switch needs neither.)
+Takeoff: MIS_TAKEOFF_ALT is set to the height (PX4 also uses it as the minimum), then
+NAV_TAKEOFF with param7 = home AMSL + height, param4 = current yaw, param5/6 = current
+latitude/longitude, all finite (NaN would mean "current"/"default", but nothing non-finite
+goes on our wire). Without a known site (no HOME_POSITION / GLOBAL_POSITION_INT yet) the
+recipe switches to AUTO.TAKEOFF instead, which climbs to MIS_TAKEOFF_ALT where it stands.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from gcs.link.autopilots.base import (
     Intent,
     ParamSpec,
     Step,
+    TakeoffSite,
     UnknownModeError,
 )
 from gcs.link.mavlink_env import mavlink
@@ -81,10 +84,12 @@ class PX4Profile(AutopilotProfile):
             mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub
         )
 
-    def takeoff_steps(self, height_m: float) -> list[Step]:
+    def takeoff_steps(self, height_m: float, site: TakeoffSite | None = None) -> list[Step]:
         if not height_m > 0:
             raise ValueError(f"takeoff height_m must be > 0, got {height_m!r}")
-        return [
-            ParamSpec("MIS_TAKEOFF_ALT", float(height_m)),
-            self.set_mode_command(self.mode_name(Intent.TAKEOFF)),
-        ]
+        altitude = ParamSpec("MIS_TAKEOFF_ALT", float(height_m))
+        if site is None or not site.is_finite():
+            return [altitude, self.set_mode_command(self.mode_name(Intent.TAKEOFF))]
+        return [altitude, CommandSpec.of(
+            mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, site.yaw_rad, site.lat_deg, site.lon_deg,
+            site.home_amsl_m + height_m)]
