@@ -17,12 +17,16 @@ from gcs.errors import UserError
 COMMANDS: dict[str, tuple[str, str]] = {
     "check": ("gcs.config.command", "validate scenario files and print a summary of each"),
     "plan": ("gcs.commands.plan", "plan one vehicle's global path: JSON + 3D/top-view PNG"),
+    "fly": ("gcs.commands.fly", "fly a waypoint scenario without planners (JSON summary)"),
+    "monitor": ("gcs.commands.monitor", "live table of the vehicles on MAVLink links"),
 }
 
 # `gcs bench NAME` -> (module, one-line help). Benchmarks print JSON on stdout.
 BENCHES: dict[str, tuple[str, str]] = {
+    "astar": ("gcs.bench.astar", "grid A* vs networkx/pathfinding3d, scaling, smoothing"),
     "sim": ("gcs.bench.sim", "physics/control step cost, single and batched; real-time capacity"),
     "global": ("gcs.bench.global_planning", "Table I (A*, RRT*, M-RRT*...) and Fig 9 sweep"),
+    "link": ("gcs.bench.link", "100 sim vehicles: GCS CPU, setpoint jitter, latency vs pymavlink"),
 }
 
 

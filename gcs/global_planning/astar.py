@@ -23,6 +23,7 @@ length in between.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import time
@@ -66,6 +67,23 @@ class GridSearchResult:
     touched: int
 
 
+@functools.lru_cache(maxsize=16)
+def _move_tables(stride_i: int, stride_j: int) -> tuple[np.ndarray, ...]:
+    """Flat offsets, lengths and swept-voxel offsets of the 26 moves for given strides."""
+    strides = np.array([stride_i, stride_j, 1], np.int64)
+    offsets = MOVES @ strides
+    costs = np.sqrt(np.abs(MOVES).sum(axis=1)).astype(float)
+    swept = np.zeros((len(MOVES), 7), np.int64)
+    swept_n = np.zeros(len(MOVES), np.int64)
+    for m, d in enumerate(MOVES):
+        steps = swept_moves(d) @ strides
+        swept[m, :len(steps)] = steps
+        swept_n[m] = len(steps)
+    for table in (offsets, costs, swept, swept_n):
+        table.flags.writeable = False
+    return offsets, costs, swept, swept_n
+
+
 class _Padded:
     """The grid padded by one occupied voxel per side, flattened, with the move tables."""
 
@@ -76,16 +94,8 @@ class _Padded:
         self.occ = pad.ravel()
         self.stride_j = nz + 2
         self.stride_i = (ny + 2) * (nz + 2)
-        strides = np.array([self.stride_i, self.stride_j, 1], np.int64)
-        self.offsets = MOVES @ strides
-        self.costs = np.sqrt(np.abs(MOVES).sum(axis=1)).astype(float)
-        self.swept = np.zeros((len(MOVES), 7), np.int64)
-        self.swept_n = np.zeros(len(MOVES), np.int64)
-        for m, d in enumerate(MOVES):
-            steps = swept_moves(d) @ strides
-            self.swept[m, :len(steps)] = steps
-            self.swept_n[m] = len(steps)
-        self.shape = np.array(occupied.shape, np.int64)
+        self.offsets, self.costs, self.swept, self.swept_n = _move_tables(self.stride_i,
+                                                                          self.stride_j)
 
     def to_flat(self, cells: np.ndarray) -> np.ndarray:
         c = np.asarray(cells, np.int64).reshape(-1, 3) + 1
@@ -124,7 +134,7 @@ def grid_astar(occupied: np.ndarray, starts: np.ndarray, goal: np.ndarray,
         code, g, parent, expansions = _run_kernel(grid, s_flat, cost0, g_flat, deadline_s)
     else:
         raise ValueError(f"grid_astar backend must be 'numba' or 'python', got {backend!r}")
-    touched = int(np.count_nonzero(np.isfinite(g)))
+    touched = int(np.count_nonzero(g < math.inf))
     if code != kern.FOUND:
         status = PlannerStatus.TIMEOUT if code == kern.BUDGET_SPENT else PlannerStatus.NO_PATH
         return GridSearchResult(status, np.empty((0, 3), np.int64), math.inf, expansions,
@@ -140,9 +150,10 @@ def _run_kernel(grid: _Padded, s_flat: np.ndarray, cost0: np.ndarray, goal: int,
                 deadline_s: float) -> tuple[int, np.ndarray, np.ndarray, int]:
     n = len(grid.occ)
     g = np.full(n, np.inf)
-    parent = np.full(n, -1, np.int64)
+    parent = np.empty(n, np.int64)  # written whenever g is; starts get -1 below
+    parent[s_flat] = -1
     state = np.zeros(n, np.uint8)
-    pos = np.zeros(n, np.int64)
+    pos = np.empty(n, np.int64)  # read only for OPEN nodes, written on insertion
     capacity = max(4096, min(n, 1 << 16), len(s_flat) + 2 * len(MOVES))
     heap_node = np.zeros(capacity, np.int64)
     heap_f, heap_h = np.zeros(capacity), np.zeros(capacity)
