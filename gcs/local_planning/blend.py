@@ -5,13 +5,19 @@ clipped to a fraction of the MPC's input bounds,
 
     b = clip(a_apf):  ‖b_xy‖ ≤ f_xy · g·tan(tilt)·cos(π/8),  −f_z·a_up ≤ b_z ≤ f_z·a_down,
 
-and enters the MPC as the centre of the input penalty: the stage cost ‖a_k‖²_R of eq.11 becomes
-‖a_k − b‖²_R for every step k. Equivalently a_k = b + u_k with the MPC paying ‖u_k‖²_R for its
-own correction; the *total* acceleration a_k is the QP variable, so it stays inside the input
-bounds and every plane is enforced on the trajectory the vehicle will actually be sent. With the
-field off (or zero), b = 0 and this is exactly eq.11. Against a position error e the MPC pushes
-back like a spring (≈ K_p·e), so a constant bias b settles at an offset ≈ b / K_p from the
-reference: the field shifts the vehicle, the MPC keeps it near its path.
+the MPC solves eq.11 *without* it (a*_0 … a*_{N−1}), and the bias is added to the first input,
+
+    a_0 = Π_U(a*_0 + β·b),   β = the largest of (1, ½, 0) for which the rolled-out trajectory
+                              violates no active plane more than the MPC's own solution does,
+
+where Π_U scales back into the input bounds (octagon for xy, interval for z). The sent
+trajectory is the model's rollout of (a_0, a*_1, …): in bounds, and planes kept. Why not give
+the bias to the optimiser (e.g. as the centre of the input penalty ‖a_k − b‖²_R)? Because the
+MPC then foresees that following b drives it off its reference for the whole horizon and
+cancels almost all of it; added to a_0 only, the field acts like a force against the MPC's
+feedback, which settles at an offset ≈ b / K_p (K_p ≈ the LQR position gain, ~4–5 s⁻² with the
+defaults) — the field shifts the vehicle, the MPC keeps it near its path. With the field off
+(or b = 0) the output is exactly eq.11's.
 """
 
 from __future__ import annotations
@@ -82,7 +88,8 @@ class LocalPlanner:
                and _finite(nb.pos_ned_m, nb.vel_ned_m_s)]
         p_pred = self._predicted_positions(times[1:], ref.pos_ned_m[1:])
         planes = build_planes(p_pred, t_s, p.dt_s, obs, nbs, self.spec, p.obstacle_margin_m,
-                              p.neighbour_margin_m, p.max_planes_per_step, p.plane_range_m)
+                              p.neighbour_margin_m, p.max_planes_per_step, p.plane_range_m,
+                              self.vehicle_id)
         t1 = time.perf_counter()
         bias = np.zeros(3)
         pos = np.asarray(pos_ned_m, float)

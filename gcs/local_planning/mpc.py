@@ -37,6 +37,10 @@ from gcs.model.trajectory import Trajectory
 # Inputs beyond these are treated as invalid (a sensor glitch, not a state to plan from).
 SANE_SPEED_M_S = 100.0
 SANE_POSITION_M = 1.0e5
+# An iterate that hit max_iter is still used (status INACCURATE) if, rolled out through the
+# model with its accelerations projected into the bounds, it violates no active plane by more.
+MAX_ITER_PLANE_TOLERANCE_M = 0.02
+_SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 # Fixed OSQP settings (tolerances and the iteration bound come from MpcParams).
 OSQP_SETTINGS: dict[str, object] = {
     "warm_starting": True,
@@ -49,7 +53,7 @@ OSQP_SETTINGS: dict[str, object] = {
 
 class PlanStatus(Enum):
     OPTIMAL = "optimal"  # OSQP solved
-    INACCURATE = "inaccurate"  # OSQP solved to reduced accuracy; still used
+    INACCURATE = "inaccurate"  # solved inaccurate, or max_iter with a verified rollout; used
     BRAKING_SOLVER_FAILED = "braking_solver_failed"  # OSQP failed / NaN: braking fallback
     BRAKING_INVALID_STATE = "braking_invalid_state"  # NaN / absurd state: braking from estimate
 
@@ -70,6 +74,7 @@ class SolveStats:
     active_planes: int  # active plane slots over the horizon
     max_slack_m: float  # largest soft-plane violation in the solution (0 = all planes hold)
     apf_s: float = 0.0  # potential field evaluation (filled in by blend.LocalPlanner)
+    bias_fraction: float = 0.0  # β: share of the APF bias added to a_0 (0 when none or unsafe)
 
 
 @dataclass(frozen=True)
@@ -113,7 +118,7 @@ class MpcSolver:
         self._cos_keep = float(np.cos(np.radians(params.normal_update_deg)))
         no_planes = np.zeros((self.layout.steps, self.layout.planes))
         lo, hi = self._bounds.update(np.zeros(NX), no_planes, no_planes.astype(bool))
-        g = self._cost.update(np.zeros((self.layout.steps + 1, NX)), np.zeros(3))
+        g = self._cost.update(np.zeros((self.layout.steps + 1, NX)))
         self._solver = osqp.OSQP()
         self._solver.setup(self.mats.hessian, g, self.mats.constraints, lo, hi,
                            eps_abs=params.eps_abs, eps_rel=params.eps_rel,
@@ -140,7 +145,7 @@ class MpcSolver:
         planes = problem.planes
         active = planes.active & np.isfinite(planes.offsets) & np.all(
             np.isfinite(planes.normals), axis=-1)
-        g = self._cost.update(ref, bias)
+        g = self._cost.update(ref)
         offsets, matrix_updated = self._place_normals(planes, active)
         lo, hi = self._bounds.update(x0, offsets, active)
         t1 = time.perf_counter()
@@ -152,21 +157,27 @@ class MpcSolver:
         result = self._solver.solve(raise_error=False)
         t2 = time.perf_counter()
         status_val = result.info.status_val
-        ok = status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
         z = result.x
-        if not ok or z is None or not np.all(np.isfinite(z)):
+        finite = z is not None and bool(np.all(np.isfinite(z)))
+        acc = (clip_acceleration(self.params, z[lay.u0:lay.s0].reshape(lay.steps, NU))
+               if finite else None)
+        ok = finite and (status_val in _SOLVED or (
+            status_val == osqp.SolverStatus.OSQP_MAX_ITER_REACHED
+            and self._plane_margin(x0, acc, offsets, active) >= -MAX_ITER_PLANE_TOLERANCE_M))
+        if not ok:
             return self._fallback(problem, PlanStatus.BRAKING_SOLVER_FAILED, t0,
                                   result.info.status, iterations=int(result.info.iter),
                                   x0=x0, solve_s=t2 - t1)
         self._last_z = z.copy()
-        acc = clip_acceleration(self.params, z[lay.u0:lay.s0].reshape(lay.steps, NU))
+        acc, bias_fraction = self._add_bias(x0, acc, bias, offsets, active)
         traj = self._trajectory(problem.t_s, x0, acc)
         slack = z[lay.s0:]
         status = (PlanStatus.OPTIMAL if status_val == osqp.SolverStatus.OSQP_SOLVED
                   else PlanStatus.INACCURATE)
         stats = SolveStats(result.info.status, int(result.info.iter), t1 - t0, t2 - t1,
                            matrix_updated, int(active.sum()),
-                           float(max(0.0, np.max(np.where(active.any(axis=0), slack, 0.0)))))
+                           float(max(0.0, np.max(np.where(active.any(axis=0), slack, 0.0)))),
+                           bias_fraction=bias_fraction)
         return LocalPlan(status, traj, stats)
 
     def _place_normals(self, planes: PlaneSet, active: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -188,6 +199,29 @@ class MpcSolver:
         self._normals = np.where(active[..., None], planes.normals, self._normals)
         self._ax[self.mats.normal_data_index] = self._normals
         return planes.offsets, True
+
+    def _add_bias(self, x0: np.ndarray, acc: np.ndarray, bias: np.ndarray, offsets: np.ndarray,
+                  active: np.ndarray) -> tuple[np.ndarray, float]:
+        """a_0 ← clip(a*_0 + β·b) for the largest β in (1, ½, 0) that violates no active
+        plane more than the MPC's own solution does (see blend.py for the rationale)."""
+        if not np.any(bias):
+            return acc, 0.0
+        own = self._plane_margin(x0, acc, offsets, active)
+        for beta in (1.0, 0.5):
+            biased = acc.copy()
+            biased[0] = clip_acceleration(self.params, acc[0] + beta * bias)
+            if self._plane_margin(x0, biased, offsets, active) >= min(own, 0.0) - 1e-6:
+                return biased, beta
+        return acc, 0.0
+
+    def _plane_margin(self, x0: np.ndarray, acc: np.ndarray, offsets: np.ndarray,
+                      active: np.ndarray) -> float:
+        """Smallest n·p_k − b over the active planes for the rollout of ``acc`` (inf if none)."""
+        if not active.any():
+            return float("inf")
+        pos = self.model.rollout(x0, acc)[1:, POS]
+        margin = np.einsum("kpi,ki->kp", self._normals, pos) - offsets
+        return float(np.min(np.where(active, margin, np.inf)))
 
     def _warm_start(self, t_s: float) -> None:
         """Shift the previous primal solution by the elapsed whole steps."""

@@ -66,8 +66,8 @@ class MpcParams:
     normal_update_deg: float = 3.0
     slack_linear_weight: float = 1.0e5  # per metre of the worst violation (exact penalty)
     slack_quadratic_weight: float = 1.0e4  # per metre² of the worst violation
-    eps_abs: float = 1e-4  # OSQP tolerances
-    eps_rel: float = 1e-4
+    eps_abs: float = 1e-3  # OSQP tolerances (m/s² scale: 1e-3 is far below what a vehicle tracks)
+    eps_rel: float = 1e-3
     max_iter: int = 400  # OSQP iteration bound (the loop never runs unbounded)
 
     def __post_init__(self) -> None:

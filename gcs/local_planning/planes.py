@@ -158,14 +158,20 @@ def obstacle_planes(p_veh: np.ndarray, centre: np.ndarray, radius: np.ndarray,
 
 
 def neighbour_planes(p_veh: np.ndarray, q_nb: np.ndarray, spec: SeparationSpec,
-                     margin_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Reciprocal half-separation planes against neighbours predicted at ``q_nb`` (M, N, 3)."""
+                     margin_m: float, tie_sign: np.ndarray | None = None,
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Reciprocal half-separation planes against neighbours predicted at ``q_nb`` (M, N, 3).
+
+    ``tie_sign`` (M,) ±1 orients the normal when the two predictions coincide; the two
+    vehicles of a pair must pass opposite signs (``tie_signs`` derives them from the ids).
+    """
     p = np.broadcast_to(p_veh, q_nb.shape)
+    sign = np.ones(q_nb.shape[0]) if tie_sign is None else np.asarray(tie_sign, float)
     d = p - q_nb
     d_h = np.linalg.norm(d[..., :2], axis=-1)
     stacked = np.abs(d[..., 2]) / spec.vertical_m > d_h / spec.horizontal_m
     u_h, flat_bad = _unit(np.concatenate([d[..., :2], np.zeros_like(d_h)[..., None]], axis=-1))
-    u_h = np.where(flat_bad[..., None], _FALLBACK_NORMAL, u_h)
+    u_h = np.where(flat_bad[..., None], sign[:, None, None] * _FALLBACK_NORMAL, u_h)
     u_v = np.zeros_like(d)
     u_v[..., 2] = np.where(d[..., 2] >= 0, 1.0, -1.0)
     normal = np.where(stacked[..., None], u_v, u_h)
@@ -173,6 +179,12 @@ def neighbour_planes(p_veh: np.ndarray, q_nb: np.ndarray, spec: SeparationSpec,
     mid = 0.5 * (p + q_nb)
     offset = np.einsum("mki,mki->mk", normal, mid) + 0.5 * sep
     return normal, offset
+
+
+def tie_signs(own_id: int | None, neighbours: list[NeighbourObservation]) -> np.ndarray:
+    """+1 towards neighbours with a larger id, −1 towards smaller ones (antisymmetric)."""
+    me = -1 if own_id is None else own_id
+    return np.array([1.0 if nb.vehicle_id > me else -1.0 for nb in neighbours])
 
 
 def predict_obstacles(obstacles: list[ObstacleObservation], t_rel_s: np.ndarray
@@ -234,7 +246,7 @@ def select_planes(cand: Candidates, p_veh: np.ndarray, max_planes: int,
 def build_planes(p_veh: np.ndarray, t_now_s: float, dt_s: float,
                  obstacles: list[ObstacleObservation], neighbours: list[NeighbourObservation],
                  spec: SeparationSpec, obstacle_margin_m: float, neighbour_margin_m: float,
-                 max_planes: int, range_m: float) -> PlaneSet:
+                 max_planes: int, range_m: float, own_id: int | None = None) -> PlaneSet:
     """All planes for predicted steps k = 1..N, given predicted vehicle positions (N, 3)."""
     steps = p_veh.shape[0]
     t_rel = dt_s * np.arange(1, steps + 1)
@@ -249,7 +261,8 @@ def build_planes(p_veh: np.ndarray, t_now_s: float, dt_s: float,
         parts.append(Candidates(n, b, dist, centre, clear, ~np.isfinite(height)))
     if neighbours:
         q = predict_neighbours(neighbours, t_now_s + t_rel, t_now_s)
-        n, b = neighbour_planes(p_veh, q, spec, neighbour_margin_m)
+        n, b = neighbour_planes(p_veh, q, spec, neighbour_margin_m,
+                                tie_signs(own_id, neighbours))
         mid = 0.5 * (p_veh + q)
         half = b - np.einsum("mki,mki->mk", n, mid)
         dist = np.sqrt(((p_veh - q) ** 2).sum(axis=-1))

@@ -5,8 +5,7 @@ accelerations, one slack per plane *slot* shared by its N steps (an ℓ∞ exact
 plane's worst violation; per-row slacks would add N·P variables and rows for nothing).
 OSQP form: min ½zᵀHz + gᵀz, l ≤ Mz ≤ u.
 
-Cost   Σ_{k<N} ‖x_k − r_k‖²_Q + ‖a_k − b‖²_R + ‖x_N − r_N‖²_{Q_N} + Σ (w₁ s + w₂ s²)
-       (b = APF bias, 0 without a field; see blend.py).
+Cost   Σ_{k<N} ‖x_k − r_k‖²_Q + ‖a_k‖²_R + ‖x_N − r_N‖²_{Q_N} + Σ_j (w₁ s_j + w₂ s_j²)
 Rows   dynamics   x_0 = x̂;  x_{k+1} − A x_k − B a_k = 0                   6(N+1)
        velocity   k = 1..N: v_n, v_e, v_d, (v_n ± v_e)/√2 in bounds          5N
        accel.     k = 0..N−1: a_n, a_e, a_d, (a_n ± a_e)/√2 in bounds         5N
@@ -170,7 +169,7 @@ def build_matrices(params: MpcParams, layout: Layout) -> QpMatrices:
 
 
 class LinearCost:
-    """g for reference states (N+1, 6) and APF bias (3,); slack entries constant."""
+    """g for reference states (N+1, 6); input and slack entries constant."""
 
     def __init__(self, mats: QpMatrices, layout: Layout, slack_linear_weight: float) -> None:
         self.mats = mats
@@ -178,12 +177,10 @@ class LinearCost:
         self.g = np.zeros(layout.n_var)
         self.g[layout.s0:] = slack_linear_weight
         self._gx = self.g[layout.x0:layout.u0].reshape(layout.steps + 1, NX)
-        self._gu = self.g[layout.u0:layout.s0].reshape(layout.steps, NU)
 
-    def update(self, ref_state: np.ndarray, bias: np.ndarray) -> np.ndarray:
+    def update(self, ref_state: np.ndarray) -> np.ndarray:
         np.matmul(ref_state, -2.0 * self.mats.q, out=self._gx)  # Q symmetric
         self._gx[-1] = -2.0 * self.mats.q_terminal @ ref_state[-1]
-        self._gu[:] = -2.0 * self.mats.r @ bias
         return self.g
 
 
