@@ -167,9 +167,11 @@ def encode_setpoint(sp: Setpoint, target_system: int, target_component: int,
     """SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) with position, velocity,
     acceleration feed-forward and yaw (``MASK_POS_VEL_ACC_YAW``), or without yaw when
     ``sp.yaw_rad`` is NaN (``MASK_POS_VEL_ACC``). ``sp`` must be in the vehicle's own frame."""
-    p, v, a = sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2
-    values = (float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2]),
-              float(a[0]), float(a[1]), float(a[2]))
+    values = [*np.asarray(sp.pos_ned_m, float).tolist(),
+              *np.asarray(sp.vel_ned_m_s, float).tolist(),
+              *np.asarray(sp.acc_ned_m_s2, float).tolist()]
+    if len(values) != 9:
+        raise ValueError(f"setpoint needs (3,) position, velocity, acceleration: {sp}")
     _check_finite("setpoint", values)
     yaw = sp.yaw_rad
     if math.isnan(yaw):

@@ -108,6 +108,8 @@ class SetpointStream:
         self.rate_hz = rate_hz
         self.period_s = 1.0 / rate_hz  # wall-clock seconds between ticks
         self.geofence = geofence
+        self._fence_lo = None if geofence is None else geofence.min_ned_m.tolist()
+        self._fence_hi = None if geofence is None else geofence.max_ned_m.tolist()
         self.target_compid = target_compid
         self.stats = StreamStats()
         self._entries: dict[int, _Entry] = {}
@@ -223,14 +225,21 @@ class SetpointStream:
         return hold
 
     def _invalid(self, pos: np.ndarray, yaw: float, sp: Setpoint | None = None) -> str:
-        if not np.all(np.isfinite(pos)) or (sp is not None and not sp.is_finite()):
+        """Why a setpoint may not go out ("" when it may). Plain floats: this runs per send."""
+        p = pos.tolist()
+        # A sum of floats is finite exactly when every term is (or it overflowed: refused too).
+        total = p[0] + p[1] + p[2]
+        if sp is not None:
+            total += sum(sp.vel_ned_m_s.tolist()) + sum(sp.acc_ned_m_s2.tolist())
+        if not math.isfinite(total):
             return "non-finite value"
         if math.isinf(yaw):
             return "non-finite yaw"
-        fence = self.geofence
-        if fence is not None and not (np.all(pos >= fence.min_ned_m)
-                                      and np.all(pos <= fence.max_ned_m)):
-            return f"position {np.round(pos, 3).tolist()} outside the geofence"
+        if self._fence_lo is not None and not (
+                self._fence_lo[0] <= p[0] <= self._fence_hi[0]
+                and self._fence_lo[1] <= p[1] <= self._fence_hi[1]
+                and self._fence_lo[2] <= p[2] <= self._fence_hi[2]):
+            return f"position {[round(v, 3) for v in p]} outside the geofence"
         return ""
 
     def _refuse(self, sysid: int, entry: _Entry, t: float, reason: str) -> None:

@@ -77,13 +77,14 @@ class Trajectory:
 
     def sample(self, t_s: float) -> Setpoint:
         """The setpoint at time ``t_s``, clamped to the trajectory's time span."""
-        t = float(np.clip(t_s, self.t_start_s, self.t_end_s))
+        # Scalar clamps in plain Python: the link samples every vehicle's trajectory at 20 Hz.
+        t = min(max(float(t_s), self.t_start_s), self.t_end_s)
         if len(self.t_s) == 1:
             k, u, h = 0, 0.0, 0.0
         else:
-            k = int(np.clip(np.searchsorted(self.t_s, t, side="right") - 1, 0, len(self.t_s) - 2))
+            k = min(max(int(np.searchsorted(self.t_s, t, side="right")) - 1, 0), len(self.t_s) - 2)
             h = float(self.t_s[k + 1] - self.t_s[k])
-            u = (t - self.t_s[k]) / h
+            u = (t - float(self.t_s[k])) / h
         if h == 0.0:
             pos, vel, acc = self.pos_ned_m[k], self.vel_ned_m_s[k], self.acc_ned_m_s2[k]
         else:
