@@ -158,6 +158,7 @@ class Fleet:
                     pending.discard(child)
                     sel.unregister(child.stdout)
         sel.close()
+        self.vehicles.sort(key=lambda v: v["instance"])
 
     def alive(self) -> bool:
         return all(c.poll() is None for c in self.children)
@@ -178,3 +179,9 @@ class Fleet:
             for stream in (child.stdout, child.stderr):
                 if stream is not None:
                     stream.close()
+
+
+if __name__ == "__main__":  # python -m sim_vehicle.fleet == sim-fleet
+    from sim_vehicle.cli import fleet_main
+
+    sys.exit(fleet_main())

@@ -172,9 +172,7 @@ class Autopilot:
         if t_s - last >= 1.0:  # one STATUSTEXT per second and kind; every one is counted
             self._last_reject_text_t[out.status] = t_s
             n = self.counters.setpoints[out.status.name]
-            detail = f": {out.detail}" if out.detail else ""
-            self.say(CRITICAL, f"SET_POSITION_TARGET_LOCAL_NED {out.status.value}{detail} "
-                               f"({n} rejected)")
+            self.say(CRITICAL, f"Setpoint rejected: {_reject_reason(out)} ({n})")
 
     # --- parameters ---------------------------------------------------------------------
     def _param_value(self, name: str) -> M.MAVLink_param_value_message:
@@ -234,6 +232,17 @@ class Autopilot:
         for msg_id in self.scheduler.due(t_s):
             self.send(BUILDERS[msg_id](self.view))
         return control
+
+
+def _reject_reason(out) -> str:
+    """Short STATUSTEXT reason for a rejected SET_POSITION_TARGET_LOCAL_NED."""
+    if out.status is SetpointStatus.NON_FINITE:
+        return f"non-finite {out.detail}"
+    if out.status is SetpointStatus.UNSUPPORTED_FRAME:
+        return f"{out.detail} unsupported"
+    if out.status is SetpointStatus.NOTHING_GIVEN:
+        return f"invalid {out.detail}"
+    return out.status.value
 
 
 def _text(value: bytes | str) -> str:

@@ -17,7 +17,8 @@ from sim_vehicle.autopilot.ports import Peer, PortError
 
 MAX_LEARNED = 8
 MAX_DATAGRAMS_PER_READ = 256  # bounded work per wake-up
-DATAGRAM_BYTES = 2048
+DATAGRAM_BYTES = 65535
+MTU_BYTES = 1400
 
 
 class Endpoint:
@@ -82,17 +83,28 @@ class Endpoint:
         self.peers.append(addr)
 
     def flush(self) -> None:
-        """Send everything the autopilot queued."""
+        """Send everything the autopilot queued, packed into datagrams per destination."""
         outbox = self.autopilot.outbox
         if not outbox:
             return
+        pending: dict[Peer, bytearray] = {}
         for frame, to in outbox:
             for peer in (to,) if to is not None else self.peers:
-                try:
-                    self.sock.sendto(frame, peer)
-                except OSError:  # e.g. ECONNREFUSED after an ICMP, ENOBUFS: drop it, count it
-                    self.send_errors += 1
+                buf = pending.setdefault(peer, bytearray())
+                if buf and len(buf) + len(frame) > MTU_BYTES:
+                    self._send(buf, peer)
+                    buf.clear()
+                buf += frame
         outbox.clear()
+        for peer, buf in pending.items():
+            if buf:
+                self._send(buf, peer)
+
+    def _send(self, data: bytearray, peer: Peer) -> None:
+        try:
+            self.sock.sendto(data, peer)
+        except OSError:  # e.g. ECONNREFUSED after an ICMP, ENOBUFS: drop it, count it
+            self.send_errors += 1
 
     def close(self) -> None:
         self.sock.close()

@@ -104,6 +104,8 @@ class MavClient:
                                                source_system=source_system)
         self.port = self.conn.port.getsockname()[1]
         self.texts: list[str] = []
+        self._chunks: dict[int, list[str]] = {}
+        self.last: dict[str, object] = {}  # newest message of each type seen by recv()
 
     @property
     def mav(self):
@@ -125,13 +127,35 @@ class MavClient:
             if msg is None:
                 continue
             kind = msg.get_type()
+            self.last[kind] = msg
             if kind == "STATUSTEXT":
-                self.texts.append(msg.text)
+                self._keep_text(msg)
             if kind in wanted and (cond is None or cond(msg)):
                 return msg
         return None
 
+    def drain(self) -> None:
+        """Drop every message already waiting (keeping STATUSTEXTs), so the next is fresh."""
+        for _ in range(100_000):
+            msg = self.conn.recv_match(blocking=False)
+            if msg is None:
+                return
+            if msg.get_type() == "STATUSTEXT":
+                self._keep_text(msg)
+
+    def _keep_text(self, msg) -> None:
+        """Collect STATUSTEXTs, joining MAVLink 2 chunks (same id, a chunk < 50 chars ends)."""
+        if not msg.id:
+            self.texts.append(msg.text)
+            return
+        parts = self._chunks.setdefault(msg.id, [])
+        parts.append(msg.text)
+        if len(msg.text) < 50:
+            self.texts.append("".join(self._chunks.pop(msg.id)))
+
     def heartbeat(self, sysid: int | None = None, timeout: float = 5.0):
+        """The next HEARTBEAT sent after this call (of ``sysid`` if given)."""
+        self.drain()
         return self.recv("HEARTBEAT", timeout,
                          None if sysid is None else lambda m: m.get_srcSystem() == sysid)
 
@@ -141,6 +165,7 @@ class MavClient:
     def command(self, sysid: int, command: int, *params: float, timeout: float = 3.0) -> int:
         """COMMAND_LONG to (sysid, 1); the ACK's MAV_RESULT (AssertionError if none)."""
         p = list(params) + [0.0] * (7 - len(params))
+        self.drain()  # a full socket buffer would drop the ACK
         self.mav.command_long_send(sysid, 1, command, 0, *p)
         ack = self.recv("COMMAND_ACK", timeout,
                         lambda m: m.command == command and m.get_srcSystem() == sysid)
@@ -156,15 +181,44 @@ class MavClient:
                                                     *acc, yaw, 0.0)
 
     def position(self, sysid: int, timeout: float = 3.0):
+        """The next LOCAL_POSITION_NED sent after this call."""
+        self.drain()
         return self.recv("LOCAL_POSITION_NED", timeout, lambda m: m.get_srcSystem() == sysid)
 
     def wait_text(self, fragment: str, timeout: float = 3.0) -> str | None:
         """A STATUSTEXT containing ``fragment`` (already received or within timeout)."""
-        for text in self.texts:
-            if fragment in text:
-                return text
-        msg = self.recv("STATUSTEXT", timeout, lambda m: fragment in m.text)
-        return None if msg is None else msg.text
+        deadline = time.monotonic() + timeout
+        while True:
+            for text in self.texts:
+                if fragment in text:
+                    return text
+            if time.monotonic() >= deadline:
+                return None
+            self.recv("STATUSTEXT", deadline - time.monotonic())
+
+
+@pytest.fixture
+def spawn() -> Iterator[Callable[..., subprocess.Popen]]:
+    """Factory: spawn(args, module=...) starts a process (no ready wait); stopped by PID."""
+    procs: list[subprocess.Popen] = []
+
+    def start(args: list[str], module: str = "sim_vehicle.cli") -> subprocess.Popen:
+        proc = start_process(args, module)
+        procs.append(proc)
+        return proc
+
+    yield start
+    for proc in procs:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                os.kill(proc.pid, signal.SIGKILL)
+                proc.wait()
+        for stream in (proc.stdout, proc.stderr):
+            if stream:
+                stream.close()
 
 
 @pytest.fixture

@@ -1,0 +1,515 @@
+"""Integration: a sim-vehicle process over loopback UDP, flown by a plain pymavlink client.
+
+Every vehicle runs in its own process (started and stopped by PID in the ``vehicle`` fixture),
+bound to a kernel-chosen port and sending to the client's ephemeral port. Long flights run at
+--speedup > 1; the main arm/takeoff/offboard/land flight runs in real time.
+Budget: about 45 s wall for this file on a 2-core machine.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import signal
+import socket
+import struct
+import time
+
+import pytest
+from pymavlink import mavutil
+
+pytestmark = pytest.mark.integration
+
+mavlink = mavutil.mavlink
+NAN = math.nan
+
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+OFFBOARD = 6 << 16
+POSCTL = 3 << 16
+HOLD = (4 << 16) | (3 << 24)
+LAND = (4 << 16) | (6 << 24)
+ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def connect(vehicle, client, *args: str):
+    c = client()
+    vp = vehicle("--bind-port", "0", "--peer-port", str(c.port), *args)
+    hb = c.heartbeat()
+    assert hb is not None, "no HEARTBEAT from the vehicle"
+    return c, vp, hb.get_srcSystem()
+
+
+def stream(c, sysid: int, target, until, timeout: float, period: float = 0.05):
+    """Send a position setpoint every ``period`` s (wall) until ``until(lpn)`` or timeout.
+
+    Returns the last LOCAL_POSITION_NED (None if none came)."""
+    deadline = time.monotonic() + timeout
+    last = None
+    next_send = 0.0
+    while time.monotonic() < deadline:
+        now = time.monotonic()
+        if now >= next_send:
+            if target is not None:
+                c.setpoint(sysid, *target)
+            next_send = now + period
+        msg = c.recv("LOCAL_POSITION_NED", timeout=0.02, cond=lambda m: m.get_srcSystem() == sysid)
+        if msg is not None:
+            last = msg
+            if until(msg):
+                return msg
+    return last
+
+
+def near(target, tol: float):
+    return lambda m: math.dist((m.x, m.y, m.z), target) < tol and math.hypot(m.vx, m.vy, m.vz) < 0.1
+
+
+def custom_mode(c, sysid: int, mode: int, timeout: float = 3.0):
+    return c.recv("HEARTBEAT", timeout, lambda m: m.get_srcSystem() == sysid
+                  and m.custom_mode == mode)
+
+
+def offboard_hover(c, sysid: int, target, timeout: float) -> None:
+    """Stream ``target``, switch to OFFBOARD, arm, and wait until the vehicle holds it."""
+    c.setpoint(sysid, *target)
+    assert c.command(sysid, mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0) == ACCEPTED
+    assert c.command(sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    got = stream(c, sysid, target, near(target, 0.1), timeout)
+    assert got is not None, f"no position while flying to {target}"
+    assert near(target, 0.1)(got), f"did not reach {target}: {got}"
+
+
+def test_heartbeat_content_and_rate(vehicle, client):
+    c, _, sysid = connect(vehicle, client)
+    hb = c.heartbeat()
+    assert sysid == 1
+    assert hb.get_srcComponent() == 1
+    assert hb.get_msgbuf()[0] == 0xFD  # MAVLink 2
+    assert hb.type == mavlink.MAV_TYPE_QUADROTOR
+    assert hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
+    assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert not hb.base_mode & ARMED
+    assert hb.custom_mode == HOLD
+    assert hb.system_status == mavlink.MAV_STATE_STANDBY
+    t0 = time.monotonic()
+    beats = sum(c.heartbeat(timeout=1.5) is not None for _ in range(3))
+    assert beats == 3
+    assert 1.5 < time.monotonic() - t0 < 4.0  # ~1 Hz
+    a = c.position(sysid)
+    time.sleep(1.0)
+    b = c.position(sysid)
+    assert 0.8 < (b.time_boot_ms - a.time_boot_ms) / 1000.0 < 1.4  # simulated time = real time
+
+
+def test_arm_takeoff_offboard_fly_and_land_real_time(vehicle, client):
+    c, _, sysid = connect(vehicle, client)
+    assert c.command(sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    hb = c.recv("HEARTBEAT", 3, lambda m: m.base_mode & ARMED)
+    assert hb.system_status == mavlink.MAV_STATE_ACTIVE
+    assert c.command(sysid, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN) == ACCEPTED
+    assert c.recv("EXTENDED_SYS_STATE", 3,
+                  lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_TAKEOFF) is not None
+    # Takeoff to MIS_TAKEOFF_ALT (2.5 m), then PX4 switches to Hold.
+    assert custom_mode(c, sysid, HOLD, timeout=8.0) is not None
+    top = c.position(sysid)
+    assert top.z == pytest.approx(-2.5, abs=0.3)
+    target = (2.0, -1.0, -3.0)
+    c.setpoint(sysid, *target)
+    assert c.command(sysid, mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0) == ACCEPTED
+    assert stream(c, sysid, target, lambda m: True, 1.0) is not None
+    assert custom_mode(c, sysid, OFFBOARD) is not None
+    got = stream(c, sysid, target, near(target, 0.1), timeout=12.0)
+    assert near(target, 0.1)(got), got
+    errors = []  # it stays there: every report for 1 s within 0.1 m
+    stream(c, sysid, target, lambda m: errors.append(math.dist((m.x, m.y, m.z), target)) and False,
+           timeout=1.0)
+    assert errors
+    assert max(errors) < 0.1
+    assert c.command(sysid, mavlink.MAV_CMD_NAV_LAND) == ACCEPTED
+    assert c.recv("EXTENDED_SYS_STATE", 3,
+                  lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_LANDING) is not None
+    ground = c.recv("EXTENDED_SYS_STATE", 12,
+                    lambda m: m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND)
+    assert ground is not None
+    down = c.position(sysid)
+    assert down.z == pytest.approx(0.0, abs=0.05)
+    assert (down.x, down.y) == pytest.approx(target[:2], abs=0.3)
+    # COM_DISARM_LAND = 2 s after touchdown.
+    assert c.recv("HEARTBEAT", 4, lambda m: not m.base_mode & ARMED) is not None
+    assert c.wait_text("Disarmed by landing") is not None
+
+
+def test_offboard_refused_without_a_fresh_setpoint(vehicle, client):
+    c, _, sysid = connect(vehicle, client, "--speedup", "2")
+    assert c.command(sysid, mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0) == REJECTED
+    assert c.wait_text("Switching to Offboard is currently not available") is not None
+    assert custom_mode(c, sysid, HOLD) is not None
+    c.setpoint(sysid, 0.0, 0.0, -2.0)  # one setpoint is enough (PX4's offboardCheck)
+    assert c.command(sysid, mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0) == ACCEPTED
+    assert custom_mode(c, sysid, OFFBOARD) is not None
+    assert c.command(sysid, mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3) == ACCEPTED
+    time.sleep(1.2)  # 2.4 s of simulated time: older than COM_OF_LOSS_T = 1 s
+    assert c.command(sysid, mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0) == REJECTED
+    # The packed custom_mode word in param2 truncates to main mode 0: refused, mode unchanged.
+    c.setpoint(sysid, 0.0, 0.0, -2.0)
+    assert c.command(sysid, mavlink.MAV_CMD_DO_SET_MODE, 1, OFFBOARD, 0) \
+        == mavlink.MAV_RESULT_DENIED
+    assert custom_mode(c, sysid, HOLD) is not None
+
+
+def test_offboard_loss_holds_position_then_resumes_or_lands(vehicle, client):
+    c, _, sysid = connect(vehicle, client, "--speedup", "4")
+    hover = (1.0, 1.0, -3.0)
+    offboard_hover(c, sysid, hover, timeout=6.0)
+    # Stop streaming: after COM_OF_LOSS_T the default COM_OBL_RC_ACT = 0 (Position) holds.
+    assert custom_mode(c, sysid, POSCTL, timeout=2.0) is not None
+    assert c.wait_text("no offboard signal") is not None
+    drift = []
+    t_end = time.monotonic() + 1.0  # 4 s of simulated time
+    while time.monotonic() < t_end:
+        m = c.position(sysid)
+        drift.append(math.dist((m.x, m.y, m.z), hover))
+    assert max(drift) < 0.25  # holds, neither lands nor drifts
+    hb = c.heartbeat(sysid)
+    assert hb.base_mode & ARMED
+    # Setpoints come back: PX4's mode fallback clears, Offboard resumes.
+    nxt = (3.0, 1.0, -3.0)
+    stream(c, sysid, nxt, lambda m: True, 0.5)
+    assert custom_mode(c, sysid, OFFBOARD) is not None
+    assert near(nxt, 0.15)(stream(c, sysid, nxt, near(nxt, 0.15), 6.0))
+    # COM_OBL_RC_ACT = 4: Land on offboard loss.
+    c.mav.param_set_send(sysid, 1, b"COM_OBL_RC_ACT", _int_wire(4), mavlink.MAV_PARAM_TYPE_INT32)
+    assert c.recv("PARAM_VALUE", 3, lambda m: m.param_id == "COM_OBL_RC_ACT") is not None
+    assert custom_mode(c, sysid, LAND, timeout=2.0) is not None
+    low = c.recv("LOCAL_POSITION_NED", 3, lambda m: m.z > -2.0)
+    assert low is not None
+    assert low.vz > 0.3
+
+
+def _int_wire(value: int) -> float:
+    return struct.unpack("<f", struct.pack("<i", value))[0]
+
+
+def test_nan_setpoints_are_rejected_and_are_no_proof_of_life(vehicle, client):
+    c, vp, sysid = connect(vehicle, client, "--speedup", "2")
+    hover = (0.0, 2.0, -2.0)
+    offboard_hover(c, sysid, hover, timeout=8.0)
+    c.texts.clear()
+    worst = 0.0
+    t_end = time.monotonic() + 1.0
+    while time.monotonic() < t_end:  # valid stream + NaN/inf setpoints that would move it away
+        c.setpoint(sysid, *hover)
+        c.setpoint(sysid, NAN, 10.0, -2.0)
+        c.setpoint(sysid, 0.0, 0.0, 0.0, mask=3527, vel=(0.0, math.inf, 0.0))
+        m = c.position(sysid, timeout=0.1)
+        if m is not None:
+            worst = max(worst, math.dist((m.x, m.y, m.z), hover))
+    assert worst < 0.1
+    text = c.wait_text("Setpoint rejected: non-finite x = nan")
+    assert text is not None
+    # Only rejected setpoints: no proof of life, so the offboard-loss failsafe engages.
+    deadline = time.monotonic() + 2.0
+    lost = None
+    while lost is None and time.monotonic() < deadline:
+        c.setpoint(sysid, NAN, 0.0, -2.0)
+        lost = custom_mode(c, sysid, POSCTL, timeout=0.05)
+    assert lost is not None
+    vp.stop()
+    counts = vp.stats()["vehicles"][0]["setpoints"]
+    assert counts["NON_FINITE"] >= 40  # both kinds, every one counted (texts are rate-limited)
+    assert counts["ACCEPTED"] >= 20
+
+
+def test_garbage_bad_crc_truncated_and_foreign_frames_are_ignored(vehicle, client):
+    c, vp, sysid = connect(vehicle, client, "--speedup", "2")
+    hover = (0.0, 0.0, -2.0)
+    offboard_hover(c, sysid, hover, timeout=8.0)
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    dest = ("127.0.0.1", vp.bind_port())
+    rng = random.Random(7)
+    far = c.mav.set_position_target_local_ned_encode(0, sysid, 1, 1, 3576, 50.0, 50.0, -20.0,
+                                                     0, 0, 0, 0, 0, 0, 0, 0).pack(c.mav)
+    bad_crc = bytearray(far)
+    bad_crc[-1] ^= 0x5A
+    foreign = c.mav.set_position_target_local_ned_encode(0, 99, 1, 1, 3576, 50.0, 50.0, -20.0,
+                                                         0, 0, 0, 0, 0, 0, 0, 0).pack(c.mav)
+    unknown_id = bytes([0xFD, 2, 0, 0, 0, 255, 190, 0x60, 0xEA, 0x00, 1, 2, 0x12, 0x34])
+    worst = 0.0
+    t_end = time.monotonic() + 1.5
+    try:
+        while time.monotonic() < t_end:
+            c.setpoint(sysid, *hover)
+            raw.sendto(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300))), dest)
+            raw.sendto(bytes(bad_crc), dest)
+            raw.sendto(far[: rng.randrange(3, len(far) - 1)], dest)  # truncated
+            raw.sendto(foreign, dest)
+            raw.sendto(unknown_id, dest)
+            m = c.position(sysid, timeout=0.1)
+            if m is not None:
+                worst = max(worst, math.dist((m.x, m.y, m.z), hover))
+    finally:
+        raw.close()
+    assert worst < 0.1
+    c.last.pop("AUTOPILOT_VERSION", None)
+    assert c.command(sysid, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                     mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == ACCEPTED
+    version = c.last.get("AUTOPILOT_VERSION") or c.recv("AUTOPILOT_VERSION", 2)
+    assert version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    vp.stop()
+    counts = vp.stats()["vehicles"][0]
+    assert counts["bad_frames"] >= 10
+    assert counts["dropped_partial_bytes"] > 0
+    assert counts["unknown_ids"] >= 10
+    assert counts["ignored_other_system"] >= 10
+
+
+def test_parameters_read_set_and_take_effect(vehicle, client):
+    c, _, sysid = connect(vehicle, client, "--speedup", "3")
+    c.mav.param_request_list_send(sysid, 1)
+    values = {}
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:
+        m = c.recv("PARAM_VALUE", 0.5)
+        if m is None:
+            break
+        values[m.param_id] = m
+    required = {"COM_OF_LOSS_T", "COM_OBL_RC_ACT", "NAV_DLL_ACT", "COM_DL_LOSS_T",
+                "MIS_TAKEOFF_ALT", "MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN",
+                "MPC_TILTMAX_AIR", "COM_DISARM_LAND"}
+    assert required <= set(values)
+    count = next(iter(values.values())).param_count
+    assert count == len(values)
+    assert sorted(m.param_index for m in values.values()) == list(range(count))
+    assert values["COM_OF_LOSS_T"].param_value == pytest.approx(1.0)
+    assert values["COM_OF_LOSS_T"].param_type == mavlink.MAV_PARAM_TYPE_REAL32
+    assert values["COM_OBL_RC_ACT"].param_type == mavlink.MAV_PARAM_TYPE_INT32
+    assert values["COM_DL_LOSS_T"].param_value == _int_wire(10)  # bytewise, as PX4
+    c.mav.param_request_read_send(sysid, 1, b"MIS_TAKEOFF_ALT", -1)
+    assert c.recv("PARAM_VALUE", 2).param_value == pytest.approx(2.5)
+    c.mav.param_set_send(sysid, 1, b"MIS_TAKEOFF_ALT", 4.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    assert c.recv("PARAM_VALUE", 2, lambda m: m.param_id == "MIS_TAKEOFF_ALT").param_value == 4.0
+    c.mav.param_set_send(sysid, 1, b"MIS_TAKEOFF_ALT", -5.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    unchanged = c.recv("PARAM_VALUE", 2, lambda m: m.param_id == "MIS_TAKEOFF_ALT")
+    assert unchanged.param_value == 4.0
+    assert c.wait_text("value out of range") is not None
+    c.mav.param_set_send(sysid, 1, b"COM_OBL_RC_ACT", 4.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    assert c.wait_text("param types mismatch") is not None
+    c.mav.param_set_send(sysid, 1, b"NO_SUCH_PARAM", 1.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    assert c.wait_text("unknown param: NO_SUCH_PARAM") is not None
+    # The new MIS_TAKEOFF_ALT is used by the next takeoff.
+    assert c.command(sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    assert c.command(sysid, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN) == ACCEPTED
+    assert custom_mode(c, sysid, HOLD, timeout=6.0) is not None
+    assert c.position(sysid).z == pytest.approx(-4.0, abs=0.3)
+
+
+def test_commands_answer_truthfully(vehicle, client):
+    c, _, sysid = connect(vehicle, client, "--speedup", "2")
+    assert c.command(sysid, 31000) == mavlink.MAV_RESULT_UNSUPPORTED
+    assert c.command(sysid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1000) \
+        == mavlink.MAV_RESULT_FAILED
+    assert c.command(sysid, mavlink.MAV_CMD_REQUEST_MESSAGE, 9999) == mavlink.MAV_RESULT_DENIED
+    c.last.pop("HOME_POSITION", None)
+    assert c.command(sysid, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                     mavlink.MAVLINK_MSG_ID_HOME_POSITION) == ACCEPTED
+    home = c.last.get("HOME_POSITION") or c.recv("HOME_POSITION", 2)
+    assert home.latitude == pytest.approx(473977420, abs=2)
+    # SET_MESSAGE_INTERVAL: ALTITUDE at 2 Hz of simulated time -> 4 Hz of wall time here.
+    assert c.command(sysid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                     mavlink.MAVLINK_MSG_ID_ALTITUDE, 500_000) == ACCEPTED
+    c.recv("ALTITUDE", 1)
+    t0 = time.monotonic()
+    n = sum(c.recv("ALTITUDE", 1) is not None for _ in range(4))
+    assert n == 4
+    assert 0.6 < time.monotonic() - t0 < 1.6
+    # Disarming in the air needs the force code; PX4 answers TEMPORARILY_REJECTED otherwise.
+    assert c.command(sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    assert c.command(sysid, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN) == ACCEPTED
+    assert c.recv("LOCAL_POSITION_NED", 5, lambda m: m.z < -1.5) is not None
+    assert c.command(sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == REJECTED
+    assert c.wait_text("Disarming denied: not landed") is not None
+    assert c.command(sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED  # no change
+    # SET_MODE (the message) is acknowledged as DO_SET_MODE, like PX4.
+    c.mav.set_mode_send(sysid, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, POSCTL)
+    ack = c.recv("COMMAND_ACK", 2, lambda m: m.command == mavlink.MAV_CMD_DO_SET_MODE)
+    assert ack.result == ACCEPTED
+    assert custom_mode(c, sysid, POSCTL) is not None
+    # Arming is refused in flight... after a forced disarm it falls; it lands on the ground.
+    assert c.command(sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196) == ACCEPTED
+    c.texts.clear()
+    assert c.command(sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == REJECTED
+    assert c.wait_text("Arming denied") is not None
+    assert c.recv("LOCAL_POSITION_NED", 4, lambda m: m.z > -0.01) is not None
+
+
+def test_self_check_failure_blocks_arming(vehicle, client):
+    c, _, sysid = connect(vehicle, client)
+    inject = mavlink.MAV_CMD_INJECT_FAILURE
+    assert c.command(sysid, inject, mavlink.FAILURE_UNIT_SENSOR_GPS,
+                     mavlink.FAILURE_TYPE_OFF) == mavlink.MAV_RESULT_DENIED  # SYS_FAILURE_EN=0
+    c.mav.param_set_send(sysid, 1, b"SYS_FAILURE_EN", _int_wire(1), mavlink.MAV_PARAM_TYPE_INT32)
+    assert c.recv("PARAM_VALUE", 2, lambda m: m.param_id == "SYS_FAILURE_EN") is not None
+    assert c.command(sysid, inject, mavlink.FAILURE_UNIT_SENSOR_GPS,
+                     mavlink.FAILURE_TYPE_OFF) == ACCEPTED
+    status = c.recv("SYS_STATUS", 2)
+    assert not status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    assert status.onboard_control_sensors_present & mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    assert c.command(sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == REJECTED
+    assert c.command(sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196) == REJECTED
+    assert "GPS" in c.wait_text("Arming denied")
+    assert c.command(sysid, inject, mavlink.FAILURE_UNIT_SENSOR_GPS,
+                     mavlink.FAILURE_TYPE_OK) == ACCEPTED
+    assert c.command(sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+
+
+def test_own_origin_reports_in_the_vehicle_frame(vehicle, client):
+    c, _, sysid = connect(vehicle, client, "--home-ned", "10,-5,0", "--own-origin",
+                          "--speedup", "3")
+    here = c.position(sysid)
+    assert (here.x, here.y, here.z) == pytest.approx((0.0, 0.0, 0.0), abs=1e-3)
+    origin = c.recv("GPS_GLOBAL_ORIGIN", 4)
+    fleet0 = (473977420, 85455940)
+    assert origin.latitude > fleet0[0]
+    assert origin.longitude < fleet0[1]
+    gpi = c.recv("GLOBAL_POSITION_INT", 2)
+    assert (gpi.lat, gpi.lon) == pytest.approx((origin.latitude, origin.longitude), abs=3)
+    target = (1.0, 1.0, -2.0)  # local frame of this vehicle
+    offboard_hover(c, sysid, target, timeout=6.0)
+    gpi = c.recv("GLOBAL_POSITION_INT", 2)
+    assert gpi.lat - origin.latitude == pytest.approx(1.0 / 6_371_000 * 180 / math.pi * 1e7,
+                                                      abs=3)
+
+
+def test_instances_12_and_52_use_their_own_ports(vehicle, client):
+    a = vehicle("--instance", "12")
+    b = vehicle("--instance", "52")
+    assert a.ready["vehicles"][0]["bind"] == "127.0.0.1:30012"
+    assert a.ready["vehicles"][0]["peers"] == ["127.0.0.1:20012"]
+    assert b.ready["vehicles"][0]["bind"] == "127.0.0.1:30052"
+    for port, sysid in ((20012, 13), (20052, 53)):
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250)
+        try:
+            beats = [conn.recv_match(type="HEARTBEAT", blocking=True, timeout=3) for _ in range(2)]
+            assert all(hb is not None and hb.get_srcSystem() == sysid for hb in beats)
+            conn.mav.command_long_send(sysid, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1,
+                                       0, 0, 0, 0, 0, 0)
+            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+            assert ack.get_srcSystem() == sysid
+            assert ack.result == ACCEPTED
+        finally:
+            conn.close()
+
+
+def test_port_clash_is_a_clear_startup_error(vehicle, spawn):
+    first = vehicle("--bind-port", "0", "--peer-port", "9")
+    port = first.bind_port()
+    proc = spawn(["--bind-port", str(port), "--peer-port", "9"])
+    _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 2
+    assert f"UDP port {port}" in err
+    assert "already in use" in err
+    assert "Traceback" not in err
+
+
+def test_batched_process_vehicles_answer_on_their_own_ports(vehicle, client):
+    clients = [client() for _ in range(3)]
+    args = ["--instance", "20", "--count", "3", "--speedup", "2"]
+    for k, c in enumerate(clients):
+        args += ["--bind-port", "0", "--peer-port", str(c.port), "--home-ned", f"0,{4 * k},0"]
+    vp = vehicle(*args)
+    assert len({v["bind"] for v in vp.ready["vehicles"]}) == 3
+    for k, c in enumerate(clients):
+        for _ in range(2):
+            hb = c.heartbeat()
+            assert hb.get_srcSystem() == 21 + k
+        pos = c.position(21 + k)
+        assert (pos.x, pos.y, pos.z) == pytest.approx((0.0, 4.0 * k, 0.0), abs=1e-3)
+    c1 = clients[1]
+    assert c1.command(22, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    assert c1.command(22, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN) == ACCEPTED
+    assert c1.recv("LOCAL_POSITION_NED", 5, lambda m: m.z < -2.0) is not None
+    for k in (0, 2):
+        hb = clients[k].heartbeat(21 + k)
+        assert not hb.base_mode & ARMED
+        assert clients[k].position(21 + k).z == pytest.approx(0.0, abs=1e-3)
+    # A command for sysid 22 sent to vehicle 21's port is ignored by 21 and not seen by 22.
+    c0 = clients[0]
+    c0.mav.command_long_send(22, 1, mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)
+    assert c0.recv("COMMAND_ACK", 1.0) is None
+    assert c1.heartbeat(22).custom_mode == HOLD
+
+
+def test_shared_epoch_gives_one_clock_across_processes(vehicle, client):
+    epoch = time.monotonic() - 5.0
+    ca, cb = client(), client()
+    vehicle("--bind-port", "0", "--peer-port", str(ca.port), "--epoch", repr(epoch),
+            "--speedup", "1.5")
+    vehicle("--bind-port", "0", "--peer-port", str(cb.port), "--epoch", repr(epoch),
+            "--speedup", "1.5", "--instance", "1")
+    for c, sysid in ((ca, 1), (cb, 2), (ca, 1), (cb, 2)):
+        m = c.position(sysid)
+        received = time.monotonic()
+        # time_boot_ms is the fleet clock: 1.5 x (wall - epoch), minus at most one telemetry
+        # interval (1/30 s simulated), a loop tick and the scheduling delay of a busy machine.
+        lag = 1.5 * (received - epoch) - m.time_boot_ms / 1000.0
+        assert -0.05 < lag < 0.3, (sysid, lag)
+
+
+def _free_block(n: int, start: int) -> int:
+    """First of n consecutive free loopback UDP ports at or above ``start``."""
+    for base in range(start, start + 9000, 97):
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise AssertionError("no free block of UDP ports")
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+def test_sim_fleet_starts_n_vehicles_and_stops_them_all(spawn):
+    bind_base = _free_block(4, 41000)
+    peer_base = _free_block(4, 51000)
+    proc = spawn(["--count", "4", "--per-process", "2", "--speedup", "2", "--",
+                  "--api-bind-base", str(bind_base), "--api-peer-base", str(peer_base)],
+                 module="sim_vehicle.fleet")
+    ready = [json.loads(proc.stdout.readline()) for _ in range(4)]
+    assert [v["sysid"] for v in ready] == [1, 2, 3, 4]
+    assert {v["bind"] for v in ready} == {f"127.0.0.1:{bind_base + k}" for k in range(4)}
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{peer_base + 3}")
+    try:
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=3)
+    finally:
+        conn.close()
+    assert hb is not None
+    assert hb.get_srcSystem() == 4
+    children = _children(proc.pid)
+    assert len(children) == 2
+    os.kill(proc.pid, signal.SIGTERM)
+    assert proc.wait(15) == 0
+    for pid in children:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
