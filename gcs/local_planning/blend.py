@@ -30,7 +30,12 @@ import numpy as np
 from gcs.local_planning.apf import FieldTerms, PotentialField, shape_of
 from gcs.local_planning.mpc import LocalPlan, MpcProblem, MpcSolver
 from gcs.local_planning.params import ApfParams, MpcParams
-from gcs.local_planning.planes import NeighbourObservation, ObstacleObservation, build_planes
+from gcs.local_planning.planes import (
+    NeighbourObservation,
+    NeighbourTable,
+    ObstacleObservation,
+    build_planes,
+)
 from gcs.local_planning.qp import OCTAGON
 from gcs.local_planning.reference import sample_many
 from gcs.model.geometry import Shape
@@ -74,20 +79,23 @@ class LocalPlanner:
 
     def step(self, t_s: float, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
              reference: Trajectory, obstacles: list[ObstacleObservation] = (),
-             neighbours: list[NeighbourObservation] = ()) -> LocalPlan:
+             neighbours: list[NeighbourObservation] | NeighbourTable = ()) -> LocalPlan:
         """Plan from the state at ``t_s`` (seconds) tracking ``reference``.
 
         Obstacles and neighbours with non-finite data are ignored (they cannot be placed).
+        ``neighbours`` may be a :class:`NeighbourTable` built once per tick for time ``t_s``
+        (this vehicle's own entry is skipped by ``vehicle_id``).
         """
         t0 = time.perf_counter()
         p = self.mpc_params
         times = t_s + self._t_rel
         ref = sample_many(reference, times)
         obs = [o for o in obstacles if _finite(o.pos_ned_m, o.vel_ned_m_s, o.radius_m)]
-        nbs = [nb for nb in neighbours if nb.vehicle_id != self.vehicle_id
-               and _finite(nb.pos_ned_m, nb.vel_ned_m_s)]
+        table = (neighbours if isinstance(neighbours, NeighbourTable) else
+                 NeighbourTable.build(list(neighbours), t_s, p.dt_s, p.horizon_steps))
+        table = table.without(self.vehicle_id)
         p_pred = self._predicted_positions(times[1:], ref.pos_ned_m[1:])
-        planes = build_planes(p_pred, t_s, p.dt_s, obs, nbs, self.spec, p.obstacle_margin_m,
+        planes = build_planes(p_pred, t_s, p.dt_s, obs, table, self.spec, p.obstacle_margin_m,
                               p.neighbour_margin_m, p.max_planes_per_step, p.plane_range_m,
                               self.vehicle_id)
         t1 = time.perf_counter()
@@ -95,8 +103,8 @@ class LocalPlanner:
         pos = np.asarray(pos_ned_m, float)
         if self.apf_params.enabled and _finite(pos):
             shapes = [shape_of(o.pos_ned_m, o.radius_m, o.height_m) for o in obs]
-            nb_pos = np.array([nb.pos_ned_m for nb in nbs], float).reshape(-1, 3)
-            self.last_field = self.field.evaluate(pos, ref.pos_ned_m[0], shapes, nb_pos)
+            self.last_field = self.field.evaluate(pos, ref.pos_ned_m[0], shapes,
+                                                  table.pos_ned_m)
             bias = clip_bias(p, self.apf_params, self.last_field.total)
         t2 = time.perf_counter()
         self.last_problem = MpcProblem(t_s, pos, np.asarray(vel_ned_m_s, float), ref.pos_ned_m,

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.local_planning.reference import sample_many
+from gcs.local_planning.reference import sample_stack
 from gcs.model.separation import SeparationSpec
 from gcs.model.trajectory import Trajectory
 from gcs.model.world import MovingObstacle
@@ -127,7 +127,8 @@ def obstacle_planes(p_veh: np.ndarray, centre: np.ndarray, radius: np.ndarray,
     cp_sph = centre + r * n_sph
     # Cylinder: closest point by clamping radially and in height.
     d_ne = p[..., :2] - centre[..., :2]
-    u_ne, _ = _unit(d_ne)
+    u_ne, on_axis = _unit(d_ne)
+    u_ne[on_axis] = _FALLBACK_NORMAL[:2]  # on the axis: any radial direction is nearest
     rr = np.linalg.norm(d_ne, axis=-1)
     z_bot = centre[..., 2]
     z_top = z_bot - np.where(np.isfinite(height), height, 0.0)[:, None]
@@ -181,10 +182,10 @@ def neighbour_planes(p_veh: np.ndarray, q_nb: np.ndarray, spec: SeparationSpec,
     return normal, offset
 
 
-def tie_signs(own_id: int | None, neighbours: list[NeighbourObservation]) -> np.ndarray:
+def tie_signs(own_id: int | None, neighbour_ids: np.ndarray) -> np.ndarray:
     """+1 towards neighbours with a larger id, −1 towards smaller ones (antisymmetric)."""
     me = -1 if own_id is None else own_id
-    return np.array([1.0 if nb.vehicle_id > me else -1.0 for nb in neighbours])
+    return np.where(np.asarray(neighbour_ids) > me, 1.0, -1.0)
 
 
 def predict_obstacles(obstacles: list[ObstacleObservation], t_rel_s: np.ndarray
@@ -197,16 +198,60 @@ def predict_obstacles(obstacles: list[ObstacleObservation], t_rel_s: np.ndarray
     return pos[:, None, :] + vel[:, None, :] * t_rel_s[None, :, None], radius, height
 
 
+@dataclass(frozen=True)
+class NeighbourTable:
+    """All neighbours predicted once for the shared step times t + k·dt, k = 1..N.
+
+    A worker planning many vehicles at the same tick builds this once and hands it to every
+    vehicle's planner (each skips its own id), instead of re-sampling every neighbour's
+    trajectory per vehicle.
+    """
+
+    t_s: float
+    ids: np.ndarray  # (M,)
+    pos_ned_m: np.ndarray  # (M, 3) now
+    vel_ned_m_s: np.ndarray  # (M, 3) now
+    predicted_ned_m: np.ndarray  # (M, N, 3)
+
+    @classmethod
+    def build(cls, neighbours: list[NeighbourObservation], t_s: float, dt_s: float,
+              steps: int) -> NeighbourTable:
+        """Predict from published trajectories when present, else at constant velocity."""
+        good = [nb for nb in neighbours
+                if np.all(np.isfinite(nb.pos_ned_m)) and np.all(np.isfinite(nb.vel_ned_m_s))]
+        times = t_s + dt_s * np.arange(1, steps + 1)
+        ids = np.array([nb.vehicle_id for nb in good], dtype=np.int64)
+        pos = np.array([nb.pos_ned_m for nb in good], float).reshape(-1, 3)
+        vel = np.array([nb.vel_ned_m_s for nb in good], float).reshape(-1, 3)
+        return cls(t_s, ids, pos, vel, predict_neighbours(good, times, t_s))
+
+    def without(self, vehicle_id: int | None) -> NeighbourTable:
+        if vehicle_id is None or not np.any(self.ids == vehicle_id):
+            return self
+        keep = self.ids != vehicle_id
+        return NeighbourTable(self.t_s, self.ids[keep], self.pos_ned_m[keep],
+                              self.vel_ned_m_s[keep], self.predicted_ned_m[keep])
+
+
 def predict_neighbours(neighbours: list[NeighbourObservation], t_abs_s: np.ndarray,
                        t_now_s: float) -> np.ndarray:
-    """(M, N, 3): each neighbour's published trajectory if it has one, else constant velocity."""
+    """(M, N, 3): each neighbour's published trajectory if it has one, else constant velocity.
+
+    Trajectories with the same number of samples are sampled together in one numpy pass.
+    """
     out = np.empty((len(neighbours), len(t_abs_s), 3))
     rel = (t_abs_s - t_now_s)[:, None]
-    for i, nb in enumerate(neighbours):  # loop over neighbours (few), never over steps
+    by_length: dict[int, list[int]] = {}
+    for i, nb in enumerate(neighbours):  # loop over neighbours, never over steps
         if nb.trajectory is not None and not nb.trajectory.expired(t_now_s):
-            out[i] = sample_many(nb.trajectory, t_abs_s, extrapolate=True).pos_ned_m
+            by_length.setdefault(len(nb.trajectory.t_s), []).append(i)
         else:
             out[i] = np.asarray(nb.pos_ned_m, float) + np.asarray(nb.vel_ned_m_s, float) * rel
+    for rows in by_length.values():
+        trajs = [neighbours[i].trajectory for i in rows]
+        out[rows] = sample_stack(np.array([t.t_s for t in trajs]),
+                                 np.array([t.pos_ned_m for t in trajs]),
+                                 np.array([t.vel_ned_m_s for t in trajs]), t_abs_s)
     return out
 
 
@@ -244,11 +289,21 @@ def select_planes(cand: Candidates, p_veh: np.ndarray, max_planes: int,
 
 
 def build_planes(p_veh: np.ndarray, t_now_s: float, dt_s: float,
-                 obstacles: list[ObstacleObservation], neighbours: list[NeighbourObservation],
+                 obstacles: list[ObstacleObservation],
+                 neighbours: list[NeighbourObservation] | NeighbourTable,
                  spec: SeparationSpec, obstacle_margin_m: float, neighbour_margin_m: float,
                  max_planes: int, range_m: float, own_id: int | None = None) -> PlaneSet:
-    """All planes for predicted steps k = 1..N, given predicted vehicle positions (N, 3)."""
+    """All planes for predicted steps k = 1..N, given predicted vehicle positions (N, 3).
+
+    ``neighbours`` may be a prebuilt :class:`NeighbourTable` for the same t and steps.
+    """
     steps = p_veh.shape[0]
+    table = (neighbours if isinstance(neighbours, NeighbourTable)
+             else NeighbourTable.build(list(neighbours), t_now_s, dt_s, steps))
+    if table.predicted_ned_m.shape[1] != steps or abs(table.t_s - t_now_s) > 1e-9:
+        raise ValueError(f"neighbour table for t={table.t_s}, {table.predicted_ned_m.shape[1]} "
+                         f"steps does not match t={t_now_s}, {steps} steps")
+    table = table.without(own_id)
     t_rel = dt_s * np.arange(1, steps + 1)
     parts: list[Candidates] = []
     if obstacles:
@@ -259,14 +314,14 @@ def build_planes(p_veh: np.ndarray, t_now_s: float, dt_s: float,
         dist = np.einsum("mki,ki->mk", n, p_veh) - b + clearance
         clear = np.broadcast_to((radius + clearance)[:, None], b.shape)
         parts.append(Candidates(n, b, dist, centre, clear, ~np.isfinite(height)))
-    if neighbours:
-        q = predict_neighbours(neighbours, t_now_s + t_rel, t_now_s)
+    if len(table.ids):
+        q = table.predicted_ned_m
         n, b = neighbour_planes(p_veh, q, spec, neighbour_margin_m,
-                                tie_signs(own_id, neighbours))
+                                tie_signs(own_id, table.ids))
         mid = 0.5 * (p_veh + q)
         half = b - np.einsum("mki,mki->mk", n, mid)
         dist = np.sqrt(((p_veh - q) ** 2).sum(axis=-1))
-        parts.append(Candidates(n, b, dist, mid, half, np.ones(len(neighbours), bool)))
+        parts.append(Candidates(n, b, dist, mid, half, np.ones(len(table.ids), bool)))
     if not parts:
         return PlaneSet.empty(steps, max_planes)
     if len(parts) == 1:

@@ -25,6 +25,14 @@ class SampledStates:
     acc_ned_m_s2: np.ndarray
 
 
+def hermite(u: np.ndarray, h: np.ndarray, p0: np.ndarray, p1: np.ndarray, v0: np.ndarray,
+            v1: np.ndarray) -> np.ndarray:
+    """Cubic Hermite position at fraction ``u`` of an interval of length ``h`` (broadcasts)."""
+    u2, u3 = u * u, u * u * u
+    return ((2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * h * v0
+            + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * h * v1)
+
+
 def sample_many(traj: Trajectory, t_s: np.ndarray, extrapolate: bool = False) -> SampledStates:
     """Sample ``traj`` at the times ``t_s`` (T,), seconds.
 
@@ -44,9 +52,7 @@ def sample_many(traj: Trajectory, t_s: np.ndarray, extrapolate: bool = False) ->
         u = (t - traj.t_s[k])[:, None] / h
         p0, p1 = traj.pos_ned_m[k], traj.pos_ned_m[k + 1]
         v0, v1 = traj.vel_ned_m_s[k], traj.vel_ned_m_s[k + 1]
-        u2, u3 = u * u, u * u * u
-        pos = ((2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * h * v0
-               + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * h * v1)
+        pos = hermite(u, h, p0, p1, v0, v1)
         vel = (1 - u) * v0 + u * v1
         acc = (1 - u) * traj.acc_ned_m_s2[k] + u * traj.acc_ned_m_s2[k + 1]
     if extrapolate:
@@ -54,3 +60,27 @@ def sample_many(traj: Trajectory, t_s: np.ndarray, extrapolate: bool = False) ->
         pos = np.where(late > 0, traj.pos_ned_m[-1] + traj.vel_ned_m_s[-1] * late, pos)
         acc = np.where(late > 0, 0.0, acc)
     return SampledStates(t_req, pos, vel, acc)
+
+
+def sample_stack(t_s: np.ndarray, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
+                 times_s: np.ndarray) -> np.ndarray:
+    """Positions (M, T, 3) of M trajectories with L samples each — times (M, L), pos/vel
+    (M, L, 3) — at the shared times (T,): Hermite inside, the last velocity after the end,
+    the first sample before the start (as :func:`sample_many` with ``extrapolate=True``)."""
+    m, length = t_s.shape
+    times = np.asarray(times_s, float)
+    t_end = t_s[:, -1:]
+    t = np.clip(times[None, :], t_s[:, :1], t_end)  # (M, T)
+    if length == 1:
+        pos = np.repeat(pos_ned_m, len(times), axis=1)
+    else:
+        k = np.clip((t_s[:, None, :] <= t[:, :, None]).sum(axis=2) - 1, 0, length - 2)
+        rows = np.arange(m)[:, None]
+        t0, t1 = t_s[rows, k], t_s[rows, k + 1]
+        h = (t1 - t0)[..., None]
+        u = ((t - t0)[..., None]) / h
+        p0, p1 = pos_ned_m[rows, k], pos_ned_m[rows, k + 1]
+        v0, v1 = vel_ned_m_s[rows, k], vel_ned_m_s[rows, k + 1]
+        pos = hermite(u, h, p0, p1, v0, v1)
+    late = (times[None, :] - t_end)[..., None]
+    return np.where(late > 0, pos_ned_m[:, -1:, :] + vel_ned_m_s[:, -1:, :] * late, pos)

@@ -11,12 +11,14 @@ from hypothesis import strategies as st
 
 from gcs.local_planning.planes import (
     NeighbourObservation,
+    NeighbourTable,
     ObstacleObservation,
     build_planes,
     neighbour_planes,
     obstacle_planes,
     predict_neighbours,
 )
+from gcs.local_planning.reference import sample_many, sample_stack
 from gcs.model.geometry import Cylinder
 from gcs.model.separation import SeparationSpec
 from gcs.model.trajectory import Trajectory
@@ -149,3 +151,32 @@ def test_neighbours_predicted_from_published_trajectory_else_constant_velocity()
     np.testing.assert_allclose(q[1], [[0.25, 0, -2], [0.5, 0, -2], [1.25, 0, -2]])
     for k, tk in enumerate(times[:2]):
         np.testing.assert_allclose(q[0, k], traj.sample(tk).pos_ned_m, atol=1e-12)
+
+
+def test_stacked_sampling_matches_per_trajectory_sampling():
+    rng = np.random.default_rng(7)
+    trajs = []
+    for _ in range(5):
+        t = np.sort(rng.uniform(0, 3, 6)) + np.arange(6) * 1e-3
+        trajs.append(Trajectory(t, rng.normal(size=(6, 3)), rng.normal(size=(6, 3)),
+                                np.zeros((6, 3))))
+    times = np.linspace(-0.5, 4.0, 23)
+    stacked = sample_stack(np.array([t.t_s for t in trajs]),
+                           np.array([t.pos_ned_m for t in trajs]),
+                           np.array([t.vel_ned_m_s for t in trajs]), times)
+    for i, traj in enumerate(trajs):
+        np.testing.assert_allclose(stacked[i], sample_many(traj, times, extrapolate=True).pos_ned_m,
+                                   atol=1e-12)
+        inside = times[(times >= traj.t_start_s) & (times <= traj.t_end_s)]
+        for t in inside[:3]:
+            np.testing.assert_allclose(sample_many(traj, np.array([t])).pos_ned_m[0],
+                                       traj.sample(t).pos_ned_m, atol=1e-12)
+
+
+def test_neighbour_table_skips_own_id_and_bad_entries():
+    nbs = [NeighbourObservation(i, np.array([i, 0.0, -2]), np.zeros(3)) for i in range(4)]
+    nbs.append(NeighbourObservation(9, np.array([np.nan, 0, 0]), np.zeros(3)))
+    table = NeighbourTable.build(nbs, 1.0, 0.1, 5)
+    assert table.ids.tolist() == [0, 1, 2, 3]
+    assert table.without(2).ids.tolist() == [0, 1, 3]
+    assert table.predicted_ned_m.shape == (4, 5, 3)
