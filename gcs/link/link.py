@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs.clock import SharedClock
+from gcs.config.connections import per_vehicle_url
 from gcs.link.autopilots import AutopilotProfile, profile_for, profile_named
 from gcs.link.commands import CommandClient, CommandError, RetryPolicy
 from gcs.link.frames import FrameMode, FrameOffsets
@@ -40,11 +41,9 @@ log = logging.getLogger(__name__)
 
 def sitl_api_url(instance: int, host: str = "127.0.0.1") -> str:
     """The ground-station end of a sim/PX4-SITL vehicle's API link: instance i ≤ 9 sends to
-    14540+i; instances ≥ 10 (sim_vehicle's scheme) send to 20000+i."""
-    if instance < 0:
-        raise ValueError(f"instance must be ≥ 0, got {instance}")
-    port = 14540 + instance if instance <= 9 else 20000 + instance
-    return f"udpin:{host}:{port}"
+    14540+i; instances ≥ 10 (sim_vehicle's scheme) send to 20000+i. (The scenario format's
+    port scheme, ``gcs.config.connections``, is the single source of these numbers.)"""
+    return per_vehicle_url(instance, host)
 
 
 @dataclass(frozen=True)

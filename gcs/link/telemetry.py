@@ -54,6 +54,8 @@ class VehicleTelemetry:
     battery_frac: float
     last_heard_s: float  # shared-clock time of the latest message of any kind
     autopilot: str
+    link_rate_hz: float = math.nan  # messages per second over the last second
+    link_drop_ratio: float = math.nan  # frames lost / sent, from sequence numbers
 
     @property
     def has_position(self) -> bool:
@@ -129,7 +131,8 @@ class Telemetry:
             att.roll_rad if att else math.nan, att.pitch_rad if att else math.nan,
             att.yaw_rad if att else math.nan, rec.mode, rec.armed, rec.landed,
             bat.voltage_v if bat else math.nan, bat.remaining_frac if bat else math.nan,
-            last_heard, self.profile_of(sysid).name)
+            last_heard, self.profile_of(sysid).name, route.rate.rate_hz,
+            route.sequence.drop_ratio)
 
     def home(self, sysid: int) -> HomePosition | None:
         """The latest HOME_POSITION of ``sysid`` (None until one arrived)."""

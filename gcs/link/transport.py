@@ -12,7 +12,8 @@ of a truncated frame are dropped instead of being glued to the next datagram. TC
 are byte streams and keep their partial frames.
 
 URLs (pymavlink-style): ``udpin:HOST:PORT`` (bind, learn peers; ``udp:`` is the same),
-``udpout:HOST:PORT`` (send to a fixed peer), ``tcp:HOST:PORT``, ``/dev/ttyACM0:57600`` or
+``udpout:HOST:PORT`` (send to a fixed peer), ``tcp:HOST:PORT`` (client), ``tcpin:HOST:PORT``
+(server; each client a peer), ``/dev/ttyACM0:57600`` (no baud: 115200) or
 ``serial:/dev/ttyACM0:57600``. Port 0 binds an ephemeral port (see ``UdpTransport.local_address``).
 """
 
@@ -38,7 +39,11 @@ class Scheme(Enum):
     UDPIN = "udpin"
     UDPOUT = "udpout"
     TCP = "tcp"
+    TCPIN = "tcpin"
     SERIAL = "serial"
+
+
+DEFAULT_BAUD = 115200  # pymavlink's default when a serial URL has no baud rate
 
 
 @dataclass(frozen=True)
@@ -57,22 +62,24 @@ def parse_url(url: str) -> ConnectionSpec:
     """Parse a pymavlink-style URL; :class:`UserError` naming the URL when it is malformed."""
     text = url.strip()
     head, _, rest = text.partition(":")
-    if head in ("udp", "udpin", "udpout", "tcp"):
+    if head in ("udp", "udpin", "udpout", "tcp", "tcpin"):
         host, _, port_text = rest.rpartition(":")
         if not host or not port_text.isdigit() or not 0 <= int(port_text) < 65536:
             raise UserError(f"connection URL {url!r}: expected {head}:HOST:PORT")
         scheme = {"udp": Scheme.UDPIN, "udpin": Scheme.UDPIN, "udpout": Scheme.UDPOUT,
-                  "tcp": Scheme.TCP}[head]
+                  "tcp": Scheme.TCP, "tcpin": Scheme.TCPIN}[head]
         return ConnectionSpec(text, scheme, host=host, port=int(port_text))
     device_part = rest if head == "serial" else text
-    device, _, baud_text = device_part.rpartition(":")
+    device, colon, baud_text = device_part.rpartition(":")
+    if not colon:
+        device, baud_text = device_part, str(DEFAULT_BAUD)
     if device.startswith("/dev/") or device.upper().startswith("COM"):
         if not baud_text.isdigit() or int(baud_text) <= 0:
             raise UserError(
-                f"connection URL {url!r}: expected DEVICE:BAUD, e.g. /dev/ttyACM0:57600")
+                f"connection URL {url!r}: expected DEVICE[:BAUD], e.g. /dev/ttyACM0:57600")
         return ConnectionSpec(text, Scheme.SERIAL, device=device, baud=int(baud_text))
-    raise UserError(
-        f"connection URL {url!r}: unknown scheme (use udpin:, udpout:, tcp: or /dev/...:BAUD)")
+    raise UserError(f"connection URL {url!r}: unknown scheme (use udpin:, udpout:, tcp:, "
+                    "tcpin: or /dev/...[:BAUD])")
 
 
 class TransportStats:
@@ -204,131 +211,15 @@ class UdpTransport(Transport, asyncio.DatagramProtocol):
         self.stats.bytes_out += len(buf)
 
 
-class _StreamTransport(Transport):
-    """Shared logic of byte-stream transports (one peer, one parser)."""
-
-    def __init__(self, spec: ConnectionSpec) -> None:
-        super().__init__(spec)
-        self._parser = new_parser()
-        self._connected = False
-
-    def peers(self) -> list[Address]:
-        return [self.spec.url] if self._connected else []
-
-    def _feed(self, data: bytes) -> None:
-        self._deliver(self._parser, data, self.spec.url)
-
-    def send_to(self, buf: bytes, address: Address) -> None:
-        if not self._connected:
-            self.stats.send_errors += 1
-            return
-        self._write(buf)
-        self.stats.messages_out += 1
-        self.stats.bytes_out += len(buf)
-
-    def _write(self, buf: bytes) -> None:
-        raise NotImplementedError
-
-
-class TcpTransport(_StreamTransport):
-    """TCP client (e.g. ArduPilot SITL's ``tcp:127.0.0.1:5760``); reconnects every second."""
-
-    RECONNECT_S = 1.0
-
-    def __init__(self, spec: ConnectionSpec) -> None:
-        super().__init__(spec)
-        self._writer: asyncio.StreamWriter | None = None
-        self._task: asyncio.Task | None = None
-
-    async def open(self) -> None:
-        try:
-            await self._connect()
-        except OSError as exc:
-            raise UserError(f"connection {self.spec.url!r}: cannot connect: {exc}") from exc
-        self._task = asyncio.get_running_loop().create_task(self._run())
-
-    async def _connect(self) -> None:
-        reader, writer = await asyncio.open_connection(self.spec.host, self.spec.port)
-        self._reader, self._writer = reader, writer
-        self._connected = True
-
-    async def _run(self) -> None:
-        while True:
-            try:
-                data = await self._reader.read(65536)
-            except OSError:
-                data = b""
-            if data:
-                self._feed(data)
-                continue
-            self._connected = False
-            log.warning("%s: connection closed, retrying every %.0f s", self.spec.url,
-                        self.RECONNECT_S)
-            while not self._connected:
-                await asyncio.sleep(self.RECONNECT_S)
-                try:
-                    await self._connect()
-                except OSError:
-                    continue
-
-    def _write(self, buf: bytes) -> None:
-        assert self._writer is not None
-        self._writer.write(buf)
-
-    def close(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-        if self._writer is not None:
-            self._writer.close()
-        self._connected = False
-
-
-class SerialTransport(_StreamTransport):
-    """Serial port through pyserial, read by the event loop (``add_reader`` on its fd)."""
-
-    def __init__(self, spec: ConnectionSpec) -> None:
-        super().__init__(spec)
-        self._port = None
-
-    async def open(self) -> None:
-        try:
-            import serial  # pyserial; optional
-        except ImportError as exc:
-            raise UserError(f"connection {self.spec.url!r}: pyserial is not installed") from exc
-        try:
-            self._port = serial.Serial(self.spec.device, self.spec.baud, timeout=0,
-                                       write_timeout=0)
-        except (OSError, serial.SerialException) as exc:
-            raise UserError(f"connection {self.spec.url!r}: cannot open: {exc}") from exc
-        asyncio.get_running_loop().add_reader(self._port.fileno(), self._readable)
-        self._connected = True
-
-    def _readable(self) -> None:
-        data = self._port.read(self._port.in_waiting or 1)
-        if data:
-            self._feed(data)
-
-    def _write(self, buf: bytes) -> None:
-        import serial
-
-        try:
-            self._port.write(buf)
-        except serial.SerialTimeoutException:
-            self.stats.send_errors += 1  # output buffer full: the radio link is saturated
-
-    def close(self) -> None:
-        if self._port is not None:
-            asyncio.get_running_loop().remove_reader(self._port.fileno())
-            self._port.close()
-            self._port = None
-        self._connected = False
-
-
 def make_transport(url: str | ConnectionSpec) -> Transport:
     """The transport for a URL (not yet open: ``await transport.open()``)."""
+    from gcs.link.stream_transports import SerialTransport, TcpServerTransport, TcpTransport
+
     spec = url if isinstance(url, ConnectionSpec) else parse_url(url)
     if spec.scheme in (Scheme.UDPIN, Scheme.UDPOUT):
         return UdpTransport(spec)
     if spec.scheme is Scheme.TCP:
         return TcpTransport(spec)
+    if spec.scheme is Scheme.TCPIN:
+        return TcpServerTransport(spec)
     return SerialTransport(spec)

@@ -16,6 +16,7 @@ from gcs.link.autopilots import (
     Intent,
     ParamSpec,
     PX4Profile,
+    TakeoffSite,
     UnknownModeError,
     profile_for,
     profile_named,
@@ -142,10 +143,15 @@ def test_px4_offboard_is_main_6_and_packed_word_decodes():
         px4.set_mode_command("GUIDED")
 
 
-def test_px4_takeoff_sets_altitude_then_switches_to_auto_takeoff():
-    steps = PX4Profile().takeoff_steps(2.5)
+def test_px4_takeoff_sets_altitude_then_nav_takeoff_at_amsl_or_auto_takeoff():
+    px4 = PX4Profile()
+    steps = px4.takeoff_steps(2.5, TakeoffSite(488.0, 47.39, 8.54, 0.7))
     assert steps[0] == ParamSpec("MIS_TAKEOFF_ALT", 2.5)
-    assert steps[1] == PX4Profile().set_mode_command("AUTO.TAKEOFF")
+    assert steps[1] == CommandSpec.of(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0.7, 47.39, 8.54,
+                                      490.5)
+    steps = px4.takeoff_steps(3.0)  # site unknown: the mode switch
+    assert steps[0] == ParamSpec("MIS_TAKEOFF_ALT", 3.0)
+    assert steps[1] == px4.set_mode_command("AUTO.TAKEOFF")
     with pytest.raises(ValueError, match="height_m"):
         PX4Profile().takeoff_steps(0.0)
 

@@ -58,9 +58,11 @@ def test_url_parsing_and_errors():
     assert parse_url("udpin:0.0.0.0:14550").scheme is Scheme.UDPIN
     assert parse_url("udpout:127.0.0.1:14557").port == 14557
     assert parse_url("tcp:127.0.0.1:5760").scheme is Scheme.TCP
+    assert parse_url("tcpin:0.0.0.0:5760").scheme is Scheme.TCPIN
     spec = parse_url("/dev/ttyACM0:57600")
     assert (spec.scheme, spec.device, spec.baud) == (Scheme.SERIAL, "/dev/ttyACM0", 57600)
-    for bad in ("udpin:14550", "tcp:host:http", "/dev/ttyACM0", "bogus:1:2"):
+    assert parse_url("/dev/ttyUSB0").baud == 115200  # pymavlink's default
+    for bad in ("udpin:14550", "tcp:host:http", "/dev/ttyACM0:fast", "bogus:1:2"):
         with pytest.raises(UserError, match=bad.replace("/", ".")):
             parse_url(bad)
 
@@ -180,6 +182,7 @@ def test_telemetry_snapshot_and_async_updates():
             assert (snap.battery_v, snap.battery_frac) == pytest.approx((15.8, 0.87))
             assert snap.t_s <= clock.now_s()
             assert snap.last_heard_s == pytest.approx(clock.now_s(), abs=0.5)
+            assert snap.link_drop_ratio == 0.0
             state = snap.to_vehicle_state()
             assert (state.vehicle_id, state.mode) == (5, "OFFBOARD")
             await updates.aclose()
@@ -243,6 +246,17 @@ def test_udpout_and_tcp_and_serial_transports_carry_frames():
         parsed = new_parser().parse_buffer(received[0])
         assert parsed[0].get_type() == "HEARTBEAT"
         server.close()
+
+        # tcpin: we listen; a raw pymavlink client connects and speaks first.
+        server_side = await net.add("tcpin:127.0.0.1:0")
+        reader, writer = await asyncio.open_connection(*server_side.local_address)
+        writer.write(RawPeer(10).pack(mavlink.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3)))
+        await writer.drain()
+        await until(lambda: 10 in net.vehicles())
+        net.send(setpoint_msg(3.0), 10)
+        data = await asyncio.wait_for(reader.read(4096), 2.0)
+        assert [m.x for m in new_parser().parse_buffer(data)] == [3.0]
+        writer.close()
 
         # serial: a pseudo-terminal stands in for the USB/radio device node.
         master, slave = os.openpty()
