@@ -1,0 +1,238 @@
+"""``gcs fly SCENARIO``: fly a waypoint scenario without planners, end to end.
+
+Starts the simulated fleet (unless ``--no-sim``), opens the links, waits for every vehicle,
+runs preflight (rates, failsafe policy), flies the mission (take off, straight legs to the
+formation / waypoints, land on planned spots, disarm) and prints one JSON summary line. The
+first Ctrl-C stops the mission and holds the fleet; the second lands it on planned spots.
+With ``--no-sim`` nothing is started and nothing is ever killed: point ``--connect`` at the
+real vehicles' links (see docs/architecture.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gcs.clock import SharedClock
+from gcs.config import LinkScheme, Scenario, load_scenario
+from gcs.errors import UserError
+from gcs.link import CommandError, FrameMode, GroundLink, LinkConfig, WaitTimeout
+from gcs.link.preflight import FailsafePolicy, PolicyAction, run_preflight
+from gcs.link.samples import GeodeticPosition
+from gcs.link.transport import Scheme, parse_url
+from gcs.model.world import Bounds
+from gcs.runtime.operator import InterruptLatch, Operator, Press
+from gcs.runtime.supervisor import FleetLaunch, SimSupervisor
+from gcs.runtime.waypoints import WaypointMission
+
+log = logging.getLogger("gcs.fly")
+
+SIM_ORIGIN = GeodeticPosition(47.397742, 8.545594, 488.0)  # sim-vehicle's default --origin
+DISCOVERY_TIMEOUT_S = 20.0
+# Simulated vehicles per process by default. Batched vehicles share one clock step, so when
+# the machine is overloaded they all stall together and in-step legs keep their geometry;
+# one process each, they stalled apart (hello4 on a loaded 2-core box: min ratio 0.76 vs 1.09).
+DEFAULT_PER_PROCESS = 25
+FENCE_MARGIN_M = 0.5
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", type=Path, help="scenario TOML (see docs/scenarios.md)")
+    p.add_argument("--no-sim", action="store_true",
+                   help="fly vehicles that are already running (never start or stop them)")
+    p.add_argument("--connect", action="append", default=[], metavar="URL",
+                   help="link URL instead of the scenario's (repeatable), e.g. "
+                        "udpin:0.0.0.0:14550 or /dev/ttyUSB0:57600")
+    p.add_argument("--speedup", type=float, default=None,
+                   help="simulated seconds per wall second (default: the scenario's)")
+    p.add_argument("--tlog", type=Path, default=None, help="record every message to this tlog")
+    p.add_argument("--per-process", type=int, default=None,
+                   help=f"simulated vehicles per process, batched (default: up to "
+                        f"{DEFAULT_PER_PROCESS})")
+    p.add_argument("--own-origin", action="store_true",
+                   help="simulated vehicles start their local frame where they boot; the "
+                        "ground station converts with per-vehicle offsets from HOME_POSITION")
+    p.add_argument("--failsafe", choices=[a.value for a in PolicyAction], default=None,
+                   help="failsafe parameters that break the policy: refuse to fly, warn, or "
+                        "set them (default: set for simulated vehicles, refuse with --no-sim)")
+    p.add_argument("--autopilot", choices=["px4", "ardupilot"], default=None,
+                   help="force the autopilot profile (default: from the HEARTBEAT)")
+    p.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s: %(message)s", stream=sys.stderr)
+    scenario = load_scenario(args.scenario)
+    speedup = args.speedup if args.speedup is not None else scenario.clock.speedup
+    if not (math.isfinite(speedup) and speedup > 0):
+        raise UserError(f"--speedup {speedup!r}: must be a positive number")
+    summary = asyncio.run(_fly(scenario, args, SharedClock(speedup=speedup)))
+    print(json.dumps(_json_safe(summary)), flush=True)
+    if summary["status"] == "interrupted":
+        return 130
+    return 0 if summary["status"] == "ok" else 1
+
+
+def _json_safe(value):
+    """NaN/inf → None, recursively (the summary is strict JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def connections(scenario: Scenario, override: list[str]) -> tuple[str, ...]:
+    urls = override or list(scenario.fleet.urls)
+    return tuple(dict.fromkeys(urls))  # unique, in order
+
+
+def sim_launch(scenario: Scenario, args: argparse.Namespace) -> FleetLaunch:
+    fleet = scenario.fleet
+    instances = list(fleet.instances)
+    first = instances[0]
+    if instances != list(range(first, first + fleet.count)):
+        raise UserError(f"{scenario.path}: simulated instances must be consecutive, got "
+                        f"{instances}")
+    shared = None
+    if fleet.scheme is LinkScheme.SHARED:
+        spec = parse_url(fleet.urls[0])
+        host = "127.0.0.1" if spec.host in ("0.0.0.0", "") else spec.host
+        shared = f"udpout:{host}:{spec.port}"
+    elif fleet.scheme is LinkScheme.EXPLICIT:
+        raise UserError(f"{scenario.path}: fleet.link.scheme = \"explicit\" needs --no-sim "
+                        "(the simulator runs the per_vehicle and shared schemes)")
+    per = args.per_process or min(fleet.count, DEFAULT_PER_PROCESS)
+    return FleetLaunch(fleet.count, first, fleet.spawn_ned_m, per, shared, args.own_origin)
+
+
+def link_config(scenario: Scenario, args: argparse.Namespace) -> LinkConfig:
+    bounds = scenario.world.bounds  # the fence: the world, the ground slightly below 0
+    fence = Bounds(bounds.min_ned_m, np.maximum(bounds.max_ned_m,
+                                                [-math.inf, -math.inf, FENCE_MARGIN_M]))
+    autopilot = args.autopilot or (None if scenario.fleet.autopilot.value == "auto"
+                                   else scenario.fleet.autopilot.value)
+    own = args.own_origin and not args.no_sim
+    return LinkConfig(connections=connections(scenario, args.connect), geofence=fence,
+                      autopilot=autopilot, tlog_path=args.tlog,
+                      frame_mode=FrameMode.FROM_HOME if own else FrameMode.SHARED,
+                      fleet_origin=SIM_ORIGIN if own else None)
+
+
+def _policy(args: argparse.Namespace) -> FailsafePolicy:
+    action = args.failsafe or ("refuse" if args.no_sim else "set")
+    return FailsafePolicy(action=PolicyAction(action))
+
+
+async def _fly(scenario: Scenario, args: argparse.Namespace, clock: SharedClock) -> dict:
+    t0 = time.monotonic()
+    summary: dict = {"scenario": scenario.name, "vehicles": scenario.fleet.count,
+                     "speedup": clock.speedup, "status": "failed"}
+    for url in connections(scenario, args.connect):
+        if parse_url(url).scheme is Scheme.SERIAL and not args.no_sim:
+            raise UserError(f"{url}: a serial link needs --no-sim")
+    link = GroundLink(link_config(scenario, args), clock)
+    supervisor = None if args.no_sim else SimSupervisor(sim_launch(scenario, args), clock)
+    separation = _SeparationWatch(link, list(scenario.fleet.sysids), scenario)
+    try:
+        await link.start()
+        if supervisor is not None:
+            await asyncio.to_thread(supervisor.start)
+            summary["sim_pid"] = supervisor.pid
+        sysids = await link.wait_for_vehicles(sysids=list(scenario.fleet.sysids),
+                                              timeout_s=DISCOVERY_TIMEOUT_S)
+        report = await run_preflight(link, sysids, _policy(args))
+        summary["preflight"] = report.lines()
+        separation.start()
+        status, mission = await _run_with_operator(link, scenario, sysids)
+        summary["status"] = status
+        summary["phases"] = [vars(p) for p in mission.result.phases]
+        summary["landed"] = mission.result.landed or status == "interrupted"
+    except (CommandError, WaitTimeout) as exc:
+        summary["error"] = str(exc)
+    finally:
+        separation.stop()
+        summary["min_separation_ratio"] = separation.min_ratio
+        summary["setpoints_sent"] = link.stream.stats.sent
+        summary["setpoints_refused"] = link.stream.stats.refused
+        await link.close()
+        if supervisor is not None:
+            supervisor.stop()
+        summary["wall_s"] = round(time.monotonic() - t0, 2)
+    return summary
+
+
+async def _run_with_operator(link: GroundLink, scenario: Scenario,
+                             sysids: list[int]) -> tuple[str, WaypointMission]:
+    """Run the mission; Ctrl-C once → hold, twice → land on planned spots."""
+    loop = asyncio.get_running_loop()
+    operator = Operator(link, sysids, scenario.separation)
+    mission = WaypointMission(link, scenario, sysids, operator=operator)
+    task = loop.create_task(mission.run())
+    latch = InterruptLatch()
+    land_now = asyncio.Event()
+
+    def on_sigint() -> None:
+        press = latch.press()
+        print(f"gcs fly: Ctrl-C → {press.value}", file=sys.stderr, flush=True)
+        if press is Press.HOLD:
+            task.cancel()
+        elif press is Press.LAND:
+            land_now.set()
+
+    loop.add_signal_handler(signal.SIGINT, on_sigint)
+    try:
+        try:
+            await task
+            return "ok", mission
+        except asyncio.CancelledError:
+            if latch.presses == 0:
+                raise
+        (await operator.hold_all()).raise_first()
+        print("gcs fly: fleet holding; Ctrl-C again to land", file=sys.stderr, flush=True)
+        await land_now.wait()
+        (await operator.land_all()).raise_first()
+        return "interrupted", mission
+    finally:
+        loop.remove_signal_handler(signal.SIGINT)
+        if not task.done():
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+
+
+class _SeparationWatch:
+    """Smallest pairwise separation ratio seen (10 Hz, vehicles with a position)."""
+
+    def __init__(self, link: GroundLink, sysids: list[int], scenario: Scenario) -> None:
+        self.link, self.sysids, self.spec = link, sysids, scenario.separation
+        self.min_ratio = math.inf
+        self._task: asyncio.Task | None = None
+
+    def start(self) -> None:
+        self._task = asyncio.get_running_loop().create_task(self._run())
+
+    def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+
+    async def _run(self) -> None:
+        while True:
+            snaps = [self.link.telemetry.snapshot(s) for s in self.sysids]
+            pts = np.array([s.pos_ned_m for s in snaps if s is not None and s.has_position])
+            if len(pts) >= 2:
+                self.min_ratio = min(self.min_ratio, self.spec.pairwise_min_ratio(pts)[0])
+            await asyncio.sleep(0.1)
