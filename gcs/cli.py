@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("gcs.commands.plan", "plan one vehicle's global path: JSON + 3D/top-view PNG"),
     "fly": ("gcs.commands.fly", "fly a waypoint scenario without planners (JSON summary)"),
     "monitor": ("gcs.commands.monitor", "live table of the vehicles on MAVLink links"),
+    "plan-mission": ("gcs.commands.plan_mission", "plan + verify all vehicles' whole mission"),
 }
 
 # `gcs bench NAME` -> (module, one-line help). Benchmarks print JSON on stdout.

@@ -27,7 +27,13 @@ from gcs.global_planning.multi.assignment import AssignmentRule, assign
 from gcs.global_planning.multi.cells import SQRT3, CellSeparation, MultiGrid, build_multi_grid
 from gcs.global_planning.multi.prioritized import MultiPlan, plan_prioritized
 from gcs.global_planning.multi.reservations import ObstacleLayer
-from gcs.global_planning.multi.timing import Parametrisation, line_knots, snap, trajectories
+from gcs.global_planning.multi.timing import (
+    Parametrisation,
+    line_knots,
+    path_knots,
+    snap,
+    trajectories,
+)
 from gcs.global_planning.multi.verify import Verification, verify
 from gcs.model.trajectory import Trajectory
 
@@ -142,14 +148,7 @@ def _plan_leg(grid: MultiGrid, sep: CellSeparation, scenario: Scenario, b: _Buil
                   rounds=plan.rounds, slot_of=slot_of)
     if plan.failed:
         return LegReport(t_start_s=t_start, t_end_s=t_start, **report)
-    span = plan.makespan
-    cells = np.empty((len(starts), span + 1, 3), np.int64)
-    for i, p in enumerate(plan.paths):
-        assert p is not None
-        c = np.asarray(p.cells, np.int64)
-        cells[i, :len(c)] = c
-        cells[i, len(c):] = c[-1]
-    centres = grid.centres(cells.reshape(-1, 3)).reshape(cells.shape)
+    centres = path_knots(grid, [p.cells for p in plan.paths if p is not None], plan.makespan)
     leg = np.concatenate([b.cur[:, None, :], centres, targets[:, None, :]], axis=1)
     b.append(leg)
     t_end = b.ticks * tick_s

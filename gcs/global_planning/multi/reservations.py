@@ -268,10 +268,8 @@ class ReservationTable:
             if -rh <= dx <= rh and -rh <= dy <= rh and -rz <= dz <= rz:
                 key = (((dx + rh) * w + dy + rh) * t + dz + rz) * 125 \
                     + (2 - ax) * 25 + (2 - ay) * 5 + 2 - az
-                if tab[key]:
-                    if t_hold <= k:
-                        return MOVE_BLOCKED_FOREVER
-                    return MOVE_BLOCKED
+                if tab[key] and t_hold <= k:
+                    return MOVE_BLOCKED_FOREVER
         blocks = self.obstacles.move_block
         if blocks and k < self.obstacles.horizon_ticks and (
                 ((flat << _TICK_BITS) | k) in blocks or ((n_flat << _TICK_BITS) | k) in blocks):

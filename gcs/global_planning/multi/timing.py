@@ -19,6 +19,7 @@ separation (checked exactly in metres).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from enum import Enum
 
 import numpy as np
@@ -93,6 +94,22 @@ def trajectories(t0_s: float, tick_s: float, knots_ned_m: np.ndarray,
         # Mean of the one-sided second derivatives of the eased segments at each knot.
         acc[:, 1:-1] = 3 * (step[:, 1:] - step[:, :-1]) / tick_s**2
     return [Trajectory(t, k[i], vel[i], acc[i]) for i in range(n)]
+
+
+def path_knots(grid: MultiGrid, paths: Sequence[Sequence[Cell]], span: int | None = None
+               ) -> np.ndarray:
+    """(N, span + 1, 3) cell centres (m) of grid paths that all start at tick 0, each held at
+    its last cell up to ``span`` ticks (default: the longest path)."""
+    longest = max(len(p) for p in paths) - 1
+    span = longest if span is None else span
+    if span < longest:
+        raise ValueError(f"span {span} is shorter than the longest path ({longest} ticks)")
+    cells = np.empty((len(paths), span + 1, 3), np.int64)
+    for i, p in enumerate(paths):
+        c = np.asarray(p, np.int64).reshape(-1, 3)
+        cells[i, :len(c)] = c
+        cells[i, len(c):] = c[-1]
+    return grid.centres(cells.reshape(-1, 3)).reshape(cells.shape)
 
 
 def line_knots(a_ned_m: np.ndarray, b_ned_m: np.ndarray, max_step_m: float) -> np.ndarray:

@@ -54,6 +54,7 @@ class Verification:
     out_of_bounds: tuple[int, ...]
     sample_dt_s: float
     n_samples: int
+    tolerance: float = 1e-9
 
     @property
     def min_clearance_m(self) -> float:
@@ -62,7 +63,7 @@ class Verification:
     @property
     def ok(self) -> bool:
         return (not self.conflicts and not self.clearance_violations
-                and not self.out_of_bounds and self.min_ratio >= 1.0)
+                and not self.out_of_bounds and self.min_ratio >= 1.0 - self.tolerance)
 
     def summary(self) -> dict:
         """JSON-ready summary (units in the key names)."""
@@ -109,12 +110,14 @@ def _pairwise(pos: np.ndarray, times: np.ndarray, spec: SeparationSpec, chunk: i
 
 def verify(trajs: Sequence[Trajectory], spec: SeparationSpec, world: World, *,
            sample_dt_s: float = 0.02, required_clearance_m: float | None = None,
-           ground_tolerance_m: float = 1e-6) -> Verification:
+           ground_tolerance_m: float = 1e-6, tolerance: float = 1e-9) -> Verification:
     """Sample ``trajs`` every ``sample_dt_s`` over their joint span (each clamped to its own
     span, i.e. holding its end point) and measure separation and clearance.
 
     ``required_clearance_m`` defaults to the vehicle radius. Vehicles may touch the ground
     (z = 0, spawn and landing) but not leave the bounds by more than ``ground_tolerance_m``.
+    A pair conflicts when its ratio is below ``1 − tolerance`` (floating-point rounding of
+    exactly-spaced vehicles, e.g. stacked exactly ``vertical_m`` apart, is not a conflict).
     """
     if not trajs:
         raise ValueError("no trajectories to verify")
@@ -131,7 +134,7 @@ def verify(trajs: Sequence[Trajectory], spec: SeparationSpec, world: World, *,
     min_ratio = float(best[i, j]) if n > 1 else float("inf")
     conflicts = []
     if n > 1:
-        ii, jj = np.nonzero(np.triu(best < 1.0, 1))
+        ii, jj = np.nonzero(np.triu(best < 1.0 - tolerance, 1))
         for a, b in zip(ii.tolist(), jj.tolist(), strict=True):
             conflicts.append(PairConflict(a, b, float(times[at[a, b]]), float(best[a, b])))
         conflicts.sort(key=lambda c: c.ratio)
@@ -174,4 +177,4 @@ def verify(trajs: Sequence[Trajectory], spec: SeparationSpec, world: World, *,
         min_ratio_lower_bound=lower, min_static_clearance_m=min_static,
         min_moving_clearance_m=min_moving, required_clearance_m=need,
         conflicts=tuple(conflicts), clearance_violations=tuple(viol), out_of_bounds=oob,
-        sample_dt_s=sample_dt_s, n_samples=s)
+        sample_dt_s=sample_dt_s, n_samples=s, tolerance=tolerance)
