@@ -12,13 +12,16 @@ from link_testing import SimProcess, run
 
 from gcs.clock import SharedClock
 from gcs.link import (
+    CommandRejected,
     CommandTimeout,
     FrameMode,
     GroundLink,
     LinkConfig,
+    MavResult,
     VehicleBack,
     VehicleLost,
 )
+from gcs.link.codec import MSG_ID_LOCAL_POSITION_NED
 from gcs.link.mavlink_env import mavutil
 from gcs.link.samples import GeodeticPosition
 from gcs.model.vehicle import LandedState
@@ -172,8 +175,23 @@ def test_killed_vehicle_reported_lost_and_back_after_restart():
                 assert loop.time() - killed_at < 10.0, "return not reported"
                 await asyncio.sleep(0.02)
             # Commands follow the vehicle to its new address.
-            value = await link.vehicle(6).param_read("COM_OF_LOSS_T")
+            vehicle = link.vehicle(6)
+            value = await vehicle.param_read("COM_OF_LOSS_T")
             assert value.value == pytest.approx(1.0)
+            assert (await vehicle.param_set("COM_OF_LOSS_T", 2.0)).value == pytest.approx(2.0)
+            assert (await vehicle.param_read("COM_OF_LOSS_T")).value == pytest.approx(2.0)
+            with pytest.raises(CommandRejected) as info:  # no setpoint stream yet
+                await vehicle.set_mode("OFFBOARD")
+            assert info.value.result is MavResult.TEMPORARILY_REJECTED
+            heard = []
+            link.network.subscribe(MSG_ID_LOCAL_POSITION_NED, lambda r, m: heard.append(r.sysid))
+            await asyncio.sleep(1.0)
+            at_default = len(heard)
+            await vehicle.set_message_interval(MSG_ID_LOCAL_POSITION_NED, 4.0)
+            await asyncio.sleep(0.3)
+            heard.clear()
+            await asyncio.sleep(1.0)
+            assert len(heard) <= 6 < at_default  # ~4 at 4 Hz, down from 30 Hz
         finally:
             await link.close()
             sim.stop()
