@@ -159,8 +159,17 @@ class CommandClient:
         return lock
 
     # ------------------------------------------------------------ COMMAND_LONG
-    async def command(self, sysid: int, spec: CommandSpec, compid: int = 1) -> CommandAccepted:
+    def _compid(self, sysid: int, compid: int | None) -> int:
+        """The given compid, else the vehicle's autopilot component (1 before it is heard)."""
+        if compid is not None:
+            return compid
+        route = self.network.route(sysid)
+        return route.compid if route is not None else 1
+
+    async def command(self, sysid: int, spec: CommandSpec,
+                      compid: int | None = None) -> CommandAccepted:
         """Send ``spec`` to (sysid, compid) until acked; raises CommandRejected/Timeout."""
+        compid = self._compid(sysid, compid)
         key = (sysid, spec.command)
         async with self._lock(("cmd", *key)):
             loop = asyncio.get_running_loop()
@@ -244,8 +253,9 @@ class CommandClient:
         finally:
             callbacks.remove(on_value)
 
-    async def param_read(self, sysid: int, name: str, compid: int = 1) -> ParamResult:
+    async def param_read(self, sysid: int, name: str, compid: int | None = None) -> ParamResult:
         """Read parameter ``name`` (PARAM_REQUEST_READ → PARAM_VALUE)."""
+        compid = self._compid(sysid, compid)
         async with self._lock(("param", sysid, name)):
             msg = codec.encode_param_request_read(name, sysid, compid)
             value = await self._param_exchange(sysid, name, msg, lambda v: True,
@@ -254,13 +264,14 @@ class CommandClient:
         return ParamResult(name, decoded, value.param_type)
 
     async def param_set(self, sysid: int, name: str, value: float,
-                        param_type: int | None = None, compid: int = 1) -> ParamResult:
+                        param_type: int | None = None, compid: int | None = None) -> ParamResult:
         """Set ``name`` and wait for a PARAM_VALUE confirming it; ParamRejected if it differs.
 
         ``param_type`` (MAV_PARAM_TYPE) defaults to the type the vehicle last reported; if
         none is known the parameter is read first."""
         if not math.isfinite(value):
             raise codec.NonFiniteError(f"parameter {name}: value {value!r} refused")
+        compid = self._compid(sysid, compid)
         if param_type is None:
             param_type = self._param_types.get((sysid, name))
             if param_type is None:

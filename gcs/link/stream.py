@@ -100,7 +100,7 @@ class SetpointStream:
 
     def __init__(self, network: Network, telemetry: Telemetry, frames: FrameOffsets,
                  clock: SharedClock, rate_hz: float = 20.0, geofence: Bounds | None = None,
-                 target_compid: int = 1) -> None:
+                 target_compid: int | None = None) -> None:
         if not (math.isfinite(rate_hz) and rate_hz >= MIN_RATE_HZ):
             raise StreamRateError(
                 f"setpoint rate {rate_hz!r} Hz refused: must be ≥ {MIN_RATE_HZ} Hz")
@@ -110,7 +110,7 @@ class SetpointStream:
         self.geofence = geofence
         self._fence_lo = None if geofence is None else geofence.min_ned_m.tolist()
         self._fence_hi = None if geofence is None else geofence.max_ned_m.tolist()
-        self.target_compid = target_compid
+        self.target_compid = target_compid  # None: each vehicle's autopilot component
         self.stats = StreamStats()
         self._entries: dict[int, _Entry] = {}
         self._listeners: list[Callable[[SetpointRefused], None]] = []
@@ -167,7 +167,12 @@ class SetpointStream:
         loop = asyncio.get_running_loop()
         now = loop.time()
         self.stats.lateness_s.append(now - self._deadline)
-        self.tick()
+        try:
+            self.tick()
+        finally:  # whatever happened in this tick, the stream keeps its schedule
+            self._schedule_next(loop, now)
+
+    def _schedule_next(self, loop: asyncio.AbstractEventLoop, now: float) -> None:
         self._deadline += self.period_s
         if self._deadline <= now:  # more than a period late: skip, do not bunch
             missed = int((now - self._deadline) / self.period_s) + 1
@@ -203,7 +208,15 @@ class SetpointStream:
             if sp is None:
                 return
         own = Setpoint(t, sp.pos_ned_m - offset, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
-        msg = codec.encode_setpoint(own, sysid, self.target_compid, stamp_ms)
+        try:
+            compid = self.target_compid
+            if compid is None:
+                route = self.network.route(sysid)
+                compid = route.compid if route is not None else 1
+            msg = codec.encode_setpoint(own, sysid, compid, stamp_ms)
+        except codec.NonFiniteError as exc:  # e.g. a non-finite frame offset
+            self._refuse(sysid, entry, t, str(exc))
+            return
         if self.network.send(msg, sysid):
             self.stats.sent += 1
             entry.refusing = False
