@@ -75,13 +75,17 @@ def _move_tables(stride_i: int, stride_j: int) -> tuple[np.ndarray, ...]:
     costs = np.sqrt(np.abs(MOVES).sum(axis=1)).astype(float)
     swept = np.zeros((len(MOVES), 7), np.int64)
     swept_n = np.zeros(len(MOVES), np.int64)
+    need = np.zeros(len(MOVES), np.int64)  # bit m' set: move m sweeps move m''s target
+    index = {tuple(d): m for m, d in enumerate(MOVES.tolist())}
     for m, d in enumerate(MOVES):
-        steps = swept_moves(d) @ strides
-        swept[m, :len(steps)] = steps
+        steps = swept_moves(d)
+        swept[m, :len(steps)] = steps @ strides
         swept_n[m] = len(steps)
-    for table in (offsets, costs, swept, swept_n):
+        for e in steps.tolist():
+            need[m] |= 1 << index[tuple(e)]
+    for table in (offsets, costs, swept, swept_n, need):
         table.flags.writeable = False
-    return offsets, costs, swept, swept_n
+    return offsets, costs, swept, swept_n, need
 
 
 class _Padded:
@@ -94,8 +98,8 @@ class _Padded:
         self.occ = pad.ravel()
         self.stride_j = nz + 2
         self.stride_i = (ny + 2) * (nz + 2)
-        self.offsets, self.costs, self.swept, self.swept_n = _move_tables(self.stride_i,
-                                                                          self.stride_j)
+        (self.offsets, self.costs, self.swept, self.swept_n,
+         self.need) = _move_tables(self.stride_i, self.stride_j)
 
     def to_flat(self, cells: np.ndarray) -> np.ndarray:
         c = np.asarray(cells, np.int64).reshape(-1, 3) + 1
@@ -166,7 +170,7 @@ def _run_kernel(grid: _Padded, s_flat: np.ndarray, cost0: np.ndarray, goal: int,
             kern.push(heap_node, heap_f, heap_h, pos, state, heap_size, s, gs + h, h)
     while True:
         code = kern.search_chunk(grid.occ, grid.stride_i, grid.stride_j, goal, grid.offsets,
-                                 grid.costs, grid.swept, grid.swept_n, g, parent, state,
+                                 grid.costs, grid.need, g, parent, state,
                                  heap_node, heap_f, heap_h, pos, heap_size,
                                  CHUNK_EXPANSIONS, counters)
         if code == kern.HEAP_FULL:

@@ -8,6 +8,10 @@ Conventions shared by both (all in *cell units*, one voxel edge = 1):
 - ``offsets[m]`` is the flat step of move ``m`` (26 moves), ``costs[m]`` its length (1, √2
   or √3), and ``swept[m, :swept_n[m]]`` the flat steps of every voxel the move sweeps past,
   target included: the move from ``u`` is allowed iff all of ``u + swept[m, s]`` are free.
+  The kernel uses the same rule as bitmasks: ``need[m]`` has bit ``m'`` set for every move
+  ``m'`` whose target is swept by ``m``; it reads the 26 neighbours once per expansion into a
+  bitmask ``blocked`` and allows ``m`` iff ``blocked & need[m] == 0``. The reference walks
+  the ``swept`` lists literally.
 - Priority is the tuple ``(f, h, u)``, compared lexicographically: lowest f = g + h first,
   then the node nearer the goal, then the lower flat index. It is a total order on nodes, so
   the expansion order (and the path) is deterministic and the same in both implementations.
@@ -124,7 +128,7 @@ def push(heap_node, heap_f, heap_h, pos, state, heap_size, v, f, h):
 
 
 @_jit
-def search_chunk(occ, stride_i, stride_j, goal, offsets, costs, swept, swept_n,
+def search_chunk(occ, stride_i, stride_j, goal, offsets, costs, need,
                  g, parent, state, heap_node, heap_f, heap_h, pos, heap_size,
                  budget, counters):
     """Expand up to ``budget`` nodes; resumable (all search state lives in the arrays).
@@ -154,16 +158,15 @@ def search_chunk(occ, stride_i, stride_j, goal, offsets, costs, swept, swept_n,
         if u == goal:
             return FOUND
         gu = g[u]
+        blocked = np.int64(0)
         for m in range(n_moves):
+            if occ[u + offsets[m]]:
+                blocked |= np.int64(1) << m
+        for m in range(n_moves):
+            if blocked & need[m]:
+                continue
             v = u + offsets[m]
             if state[v] == CLOSED:
-                continue
-            blocked = False
-            for s in range(swept_n[m]):
-                if occ[u + swept[m, s]]:
-                    blocked = True
-                    break
-            if blocked:
                 continue
             ng = gu + costs[m]
             if ng < g[v]:
