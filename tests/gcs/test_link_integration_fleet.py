@@ -1,0 +1,167 @@
+"""Eight simulated vehicles as real processes, started by gcs.runtime's supervisor (sim-fleet,
+batched 4 per process) on two link schemes at once: four with their own local origins on ONE
+shared UDP port (``--gcs udpout:... --no-api-peer``) and four on per-vehicle ports. One
+ground station (FROM_HOME frames) discovers them, runs preflight (rates + failsafe params set
+to the policy and read back), arms and takes off all eight concurrently, flies straight legs
+in step through the stream, lands them on planned spots through the operator and disarms.
+Then the per-vehicle fleet is stopped: each of its vehicles is reported lost within 3.5 s,
+commands to it end in CommandTimeout, and when the fleet is restarted each is back.
+Counters of the shared-port vehicles show that no message meant for one reached another; the
+tlog shows every vehicle's LOCAL_POSITION_NED. Budget: ~45 s wall on 2 cores.
+"""
+
+import asyncio
+import json
+
+import numpy as np
+import pytest
+from link_testing import run
+
+from gcs.clock import SharedClock
+from gcs.link import CommandTimeout, FrameMode, GroundLink, LinkConfig, VehicleBack, VehicleLost
+from gcs.link.mavlink_env import mavutil
+from gcs.link.preflight import FailsafePolicy, PolicyAction, Verdict, run_preflight
+from gcs.link.samples import GeodeticPosition
+from gcs.model.separation import SeparationSpec
+from gcs.model.world import Bounds
+from gcs.runtime.legs import StraightLinePlanner, check_leg
+from gcs.runtime.operator import Operator
+from gcs.runtime.supervisor import FleetLaunch, SimSupervisor
+
+pytestmark = pytest.mark.integration
+
+SHARED_FIRST, PER_FIRST = 80, 84  # instances (sysid = instance + 1): distinct from other tests
+ORIGIN = GeodeticPosition(47.397742, 8.545594, 488.0)  # sim-vehicle's default --origin
+SEP = SeparationSpec()
+FENCE = Bounds([-20, -20, -10], [20, 20, 0.5])
+
+
+def grid(first_n: float, count: int = 4) -> np.ndarray:
+    return np.array([[first_n + 2.0 * (k // 2), 2.0 * (k % 2), 0.0] for k in range(count)])
+
+
+def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tmp_path):
+    tlog = tmp_path / "fleet.tlog"
+    stats = tmp_path / "shared.json"
+    spawn = {**{SHARED_FIRST + 1 + k: p for k, p in enumerate(grid(0.0))},
+             **{PER_FIRST + 1 + k: p for k, p in enumerate(grid(4.0))}}
+    shared_ids = [SHARED_FIRST + 1 + k for k in range(4)]
+    per_ids = [PER_FIRST + 1 + k for k in range(4)]
+    ids = shared_ids + per_ids
+    per_urls = tuple(f"udpin:127.0.0.1:{20000 + i}" for i in range(PER_FIRST, PER_FIRST + 4))
+    sups = []
+
+    async def scenario():
+        clock = SharedClock()
+        link = GroundLink(LinkConfig(connections=("udpin:127.0.0.1:0", *per_urls),
+                                     geofence=FENCE, tlog_path=tlog,
+                                     frame_mode=FrameMode.FROM_HOME, fleet_origin=ORIGIN), clock)
+        await link.start()
+        events = []
+        link.on_event(events.append)
+        loop = asyncio.get_running_loop()
+        try:
+            port = link.network.transports[0].local_address[1]
+            shared = SimSupervisor(FleetLaunch(
+                4, SHARED_FIRST, grid(0.0), 4, f"udpout:127.0.0.1:{port}", own_origin=True,
+                extra_args=("--stats-json", str(stats))), clock)
+            per = SimSupervisor(FleetLaunch(4, PER_FIRST, grid(4.0), 4), clock)
+            sups.extend([shared, per])
+            await asyncio.gather(asyncio.to_thread(shared.start), asyncio.to_thread(per.start))
+            assert await link.wait_for_vehicles(sysids=ids, timeout_s=15) == ids
+            shared_link = link.network.route(shared_ids[0]).transport
+            assert all(link.network.route(s).transport is shared_link for s in shared_ids)
+            assert len({link.network.route(s).transport for s in per_ids}) == 4
+
+            report = await run_preflight(link, ids, FailsafePolicy(action=PolicyAction.SET))
+            assert not report.rate_failures
+            assert not report.problems
+            corrected = {(f.sysid, f.param) for f in report.findings
+                         if f.verdict is Verdict.CORRECTED}
+            assert {p for _, p in corrected} == {"COM_OBL_RC_ACT", "NAV_DLL_ACT"}
+            assert (await link.vehicle(ids[-1]).param_read("NAV_DLL_ACT")).value == 1
+
+            # Frames: own-origin vehicles report ~0 in their frame, the fleet frame is shared.
+            for s in ids:
+                await link.vehicle(s).wait_for(lambda t: t.has_position, 5, "offset")
+                np.testing.assert_allclose(link.telemetry.snapshot(s).pos_ned_m, spawn[s],
+                                           atol=0.1)
+            np.testing.assert_allclose(link.telemetry.snapshot(shared_ids[3]).pos_own_ned_m,
+                                       [0, 0, 0], atol=0.1)
+
+            fleet = link.fleet(ids)
+            (await fleet.arm()).raise_first()
+            (await fleet.takeoff(2.0)).raise_first()
+            (await fleet.wait_for(lambda t: t.pos_ned_m[2] < -1.7, 20, "climbed")).raise_first()
+            starts = {s: link.telemetry.snapshot(s).pos_ned_m for s in ids}
+            goals = {s: np.array([spawn[s][0] + 3.0, spawn[s][1] - 1.0, -3.0]) for s in ids}
+            assert check_leg(starts, goals, SEP).min_ratio >= 1.0
+            planner = StraightLinePlanner(1.5, 1.5)
+            for s, ref in planner.plan(clock.now_s(), starts, goals).items():
+                link.vehicle(s).set_reference(ref)
+            (await fleet.start_offboard()).raise_first()
+            (await fleet.wait_for(lambda t: np.linalg.norm(t.pos_ned_m - goals[t.sysid]) < 0.3,
+                                  25, "at goal")).raise_first()
+            assert {link.telemetry.snapshot(s).mode for s in ids} == {"OFFBOARD"}
+
+            operator = Operator(link, ids, SEP)
+            spots = operator.landing_plan()
+            pts = np.array([spots[s] for s in ids])
+            assert SEP.pairwise_min_ratio(pts)[0] >= 1.0
+            (await operator.land_all(timeout_s=30)).raise_first()
+            for s in ids:
+                snap = link.telemetry.snapshot(s)
+                assert not snap.armed
+                assert snap.pos_ned_m[2] > -0.15
+                np.testing.assert_allclose(snap.pos_ned_m[:2], goals[s][:2], atol=0.4)
+            assert link.stream.stats.refused == 0
+
+            # The per-vehicle fleet goes away: lost within 3.5 s, commands time out.
+            stopped_at = loop.time()
+            await asyncio.to_thread(per.stop)
+            while {e.sysid for e in events if isinstance(e, VehicleLost)} < set(per_ids):
+                assert loop.time() - stopped_at < 6.0, "loss not reported"
+                await asyncio.sleep(0.02)
+            assert loop.time() - stopped_at <= 3.5 + 0.5  # (+ the SIGTERM handshake)
+            lost_at = {e.sysid: e.silence_s for e in events if isinstance(e, VehicleLost)}
+            assert all(3.0 <= lost_at[s] <= 3.5 for s in per_ids)
+            assert not set(lost_at) & set(shared_ids)
+            with pytest.raises(CommandTimeout):
+                await link.vehicle(per_ids[0]).arm()
+            restarted = SimSupervisor(FleetLaunch(4, PER_FIRST, grid(4.0), 4), clock)
+            sups.append(restarted)
+            await asyncio.to_thread(restarted.start)
+            while {e.sysid for e in events if isinstance(e, VehicleBack)} < set(per_ids):
+                assert loop.time() - stopped_at < 20.0, "return not reported"
+                await asyncio.sleep(0.02)
+            assert (await link.vehicle(per_ids[0]).param_read("COM_OF_LOSS_T")).value == 1.0
+        finally:
+            await link.close()
+            for sup in sups:
+                sup.stop()
+
+    try:
+        run(scenario(), timeout_s=110)
+    finally:
+        for sup in sups:
+            sup.stop()
+    for sup in sups:
+        assert not sup.alive()
+
+    counters = json.loads(stats.read_text())["vehicles"]
+    assert [c["instance"] for c in counters] == list(range(SHARED_FIRST, SHARED_FIRST + 4))
+    for c in counters:  # nothing addressed to another vehicle arrived at this one
+        assert c["ignored_other_system"] == 0
+        assert c["setpoints"].get("ACCEPTED", 0) > 50
+        assert set(c["setpoints"]) == {"ACCEPTED"}
+
+    reader = mavutil.mavlink_connection(str(tlog))
+    tracks: dict[int, list] = {s: [] for s in ids}
+    while (m := reader.recv_match(type="LOCAL_POSITION_NED")) is not None:
+        tracks[m.get_srcSystem()].append((m.x, m.y, m.z))
+    for s in ids:
+        track = np.array(tracks[s])
+        assert len(track) > 100, s
+        assert track[:, 2].min() < -2.7  # the flight at 3 m is in the log
+        own_home = np.zeros(2) if s in shared_ids else spawn[s][:2]
+        np.testing.assert_allclose(track[0, :2], own_home, atol=0.1)
