@@ -29,6 +29,15 @@ from gcs.model.world import Bounds
 
 pytestmark = pytest.mark.integration
 
+
+@pytest.fixture
+def sims():
+    """Every SimProcess a test starts; the finaliser stops them all by PID, whatever happened."""
+    started: list[SimProcess] = []
+    yield started
+    for sim in started:
+        sim.stop()
+
 FENCE = Bounds([-15, -15, -8], [15, 15, 0.5])
 ORIGIN = GeodeticPosition(47.397742, 8.545594, 488.0)
 ORIGIN_ARG = "47.397742,8.545594,488.0"
@@ -64,7 +73,7 @@ async def fly_out_and_back(link, ids, homes, height_m=2.0):
     return targets
 
 
-def test_per_vehicle_links_fly_concurrently_and_tlog_shows_every_vehicle(tmp_path):
+def test_per_vehicle_links_fly_concurrently_and_tlog_shows_every_vehicle(tmp_path, sims):
     tlog = tmp_path / "fleet.tlog"
     homes = {1: (0, 0, 0), 2: (0, 2, 0), 3: (2, 0, 0), 4: (2, 2, 0)}
 
@@ -73,7 +82,6 @@ def test_per_vehicle_links_fly_concurrently_and_tlog_shows_every_vehicle(tmp_pat
         link = GroundLink(LinkConfig(connections=("udpin:127.0.0.1:0",) * 4, tlog_path=tlog,
                                      geofence=FENCE), clock)
         await link.start()
-        sims = []
         try:
             for k, transport in enumerate(link.network.transports):
                 home = ",".join(str(v) for v in homes[k + 1])
@@ -111,7 +119,7 @@ def test_per_vehicle_links_fly_concurrently_and_tlog_shows_every_vehicle(tmp_pat
     assert setpoints > 50
 
 
-def test_shared_port_own_origin_frames_and_setpoints_reach_only_their_vehicle(tmp_path):
+def test_shared_port_own_origin_frames_and_setpoints_reach_only_their_vehicle(tmp_path, sims):
     # Vehicle 1 booted at fleet (0, 3, 0) with its own local origin there; vehicle 2 at (0, 0, 0).
     homes = {1: (0, 3, 0), 2: (0, 0, 0)}
 
@@ -121,7 +129,6 @@ def test_shared_port_own_origin_frames_and_setpoints_reach_only_their_vehicle(tm
                                      frame_mode=FrameMode.FROM_HOME, fleet_origin=ORIGIN), clock)
         await link.start()
         port = link.network.transports[0].local_address[1]
-        sims = []
         try:
             for k in (0, 1):
                 home = ",".join(str(v) for v in homes[k + 1])
@@ -153,24 +160,24 @@ def test_shared_port_own_origin_frames_and_setpoints_reach_only_their_vehicle(tm
     assert v1["ignored_other_system"] == 0
 
 
-def test_killed_vehicle_reported_lost_and_back_after_restart():
+def test_killed_vehicle_reported_lost_and_back_after_restart(sims):
     async def scenario():
         link = GroundLink(LinkConfig(connections=("udpin:127.0.0.1:0",)))
         await link.start()
         port = link.network.transports[0].local_address[1]
-        sim = SimProcess(5, port)
+        sims.append(SimProcess(5, port))
         events = []
         link.on_event(events.append)
         loop = asyncio.get_running_loop()
         try:
             await link.wait_for_vehicles(sysids=[6], timeout_s=10)
-            sim.kill()
+            sims[0].kill()
             killed_at = loop.time()
             while not any(isinstance(e, VehicleLost) for e in events):
                 assert loop.time() - killed_at < 4.0, "loss not reported"
                 await asyncio.sleep(0.02)
             assert loop.time() - killed_at <= 3.5
-            sim = await asyncio.to_thread(SimProcess, 5, port)  # restarted: a new source port
+            sims.append(await asyncio.to_thread(SimProcess, 5, port))  # restarted: new port
             while not any(isinstance(e, VehicleBack) for e in events):
                 assert loop.time() - killed_at < 10.0, "return not reported"
                 await asyncio.sleep(0.02)
@@ -194,6 +201,5 @@ def test_killed_vehicle_reported_lost_and_back_after_restart():
             assert len(heard) <= 6 < at_default  # ~4 at 4 Hz, down from 30 Hz
         finally:
             await link.close()
-            sim.stop()
 
     run(scenario(), timeout_s=30)
