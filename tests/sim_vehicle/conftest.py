@@ -68,9 +68,11 @@ class VehicleProcess:
         return json.loads(self.stats_path.read_text())
 
 
-def start_process(args: list[str], module: str = "sim_vehicle.cli") -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", module, *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+def start_process(args: list[str], module: str | None = "sim_vehicle.cli") -> subprocess.Popen:
+    """``python -m module args`` (or ``python args`` for a script when module is None)."""
+    prefix = [sys.executable] if module is None else [sys.executable, "-m", module]
+    return subprocess.Popen([*prefix, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
 
 
 @pytest.fixture
@@ -202,7 +204,7 @@ def spawn() -> Iterator[Callable[..., subprocess.Popen]]:
     """Factory: spawn(args, module=...) starts a process (no ready wait); stopped by PID."""
     procs: list[subprocess.Popen] = []
 
-    def start(args: list[str], module: str = "sim_vehicle.cli") -> subprocess.Popen:
+    def start(args: list[str], module: str | None = "sim_vehicle.cli") -> subprocess.Popen:
         proc = start_process(args, module)
         procs.append(proc)
         return proc

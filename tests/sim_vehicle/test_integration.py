@@ -513,3 +513,17 @@ def test_sim_fleet_starts_n_vehicles_and_stops_them_all(spawn):
     for pid in children:
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+
+
+def test_example_client_flies_its_square(vehicle, client, spawn):
+    from pathlib import Path
+
+    port = _free_block(1, 45000)
+    vehicle("--bind-port", "0", "--peer-port", str(port), "--speedup", "2")
+    example = Path(__file__).parents[2] / "examples" / "offboard_position_ned.py"
+    proc = spawn([str(example), "--connect", f"udpin:127.0.0.1:{port}", "--side", "3"],
+                 module=None)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out + err
+    assert out.count("reached") == 5
+    assert "landed and disarmed" in out
