@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from link_testing import RawPeer, run
 
 from gcs.clock import SharedClock
@@ -222,3 +224,63 @@ def test_timer_streams_at_the_configured_rate_only_to_enabled_vehicles():
             await net.close()
 
     run(scenario())
+
+
+# ------------------------------------------------------------ property: never stale, never out
+
+
+class _CaptureNetwork:
+    """Pure-logic stand-in for the network: records what the stream would send."""
+
+    def __init__(self):
+        self.sent = []
+
+    def route(self, sysid):
+        return None
+
+    def send(self, msg, sysid):
+        self.sent.append(msg)
+        return True
+
+
+class _FixedTelemetry:
+    def __init__(self):
+        self.pos = np.zeros(3)
+
+    def snapshot(self, sysid):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(has_position=True, pos_ned_m=self.pos.copy(), yaw_rad=0.0)
+
+
+coord = st.floats(-30, 30, allow_nan=False)
+
+
+@settings(max_examples=120, deadline=None)
+@given(pts=st.lists(st.tuples(coord, coord, st.floats(-9, 0)), min_size=2, max_size=5),
+       ticks=st.lists(st.floats(-1.0, 6.0), min_size=1, max_size=25),
+       here=st.tuples(st.floats(-19, 19), st.floats(-19, 19), st.floats(-9, 0)))
+def test_stream_sends_the_sample_or_a_latched_hold_never_stale_never_outside(pts, ticks, here):
+    net, tel = _CaptureNetwork(), _FixedTelemetry()
+    tel.pos = np.array(here)
+    stream = SetpointStream(net, tel, FrameOffsets(), SharedClock(), 20.0, FENCE)
+    n = len(pts)
+    traj = Trajectory(np.linspace(0.0, 4.0, n), np.array(pts, float), np.zeros((n, 3)),
+                      np.zeros((n, 3)))
+    stream.set_reference(1, traj)
+    stream.enable(1)
+    held = None
+    for k, t in enumerate(sorted(ticks)):
+        tel.pos = np.array(here) + 0.01 * k  # the vehicle drifts; a hold must not follow it
+        stream.tick(t)
+        m = net.sent[-1]
+        got = np.array([m.x, m.y, m.z])
+        assert FENCE.contains(got)[0]
+        want = traj.sample(t).pos_ned_m
+        if held is None and not traj.expired(t) and FENCE.contains(want)[0]:
+            np.testing.assert_allclose(got, want, atol=1e-4)
+            continue
+        if held is None:
+            held = tel.pos.copy()  # the hold latches the position of this tick
+        np.testing.assert_allclose(got, held, atol=1e-4)
+        assert (m.vx, m.vy, m.vz, m.afx, m.afy, m.afz) == (0, 0, 0, 0, 0, 0)
