@@ -170,6 +170,10 @@ class Network:
         """The route of vehicle ``sysid`` (its autopilot component), or None if unheard."""
         return self._by_sysid.get(sysid)
 
+    def component_route(self, sysid: int, compid: int) -> Route | None:
+        """The route of one component (any compid), or None if it never spoke."""
+        return self._routes.get((sysid, compid))
+
     def vehicles(self) -> list[int]:
         """Sysids that have sent a vehicle HEARTBEAT, sorted."""
         return sorted(s for s, r in self._by_sysid.items() if r.heartbeat is not None)
@@ -271,8 +275,10 @@ class Network:
         heartbeat = codec.decode(msg)
         route.heartbeat = heartbeat
         primary = self._by_sysid.get(route.sysid)
-        if primary is not None and primary.heartbeat is None:
-            self._by_sysid[route.sysid] = route  # the autopilot component is the target
+        if primary is not None and primary is not route and primary.heartbeat is not None:
+            return  # another component (camera, companion) of a known vehicle
+        # The first component with a vehicle HEARTBEAT is the target of commands/setpoints.
+        self._by_sysid[route.sysid] = route
         self._emit(VehicleDiscovered(route.sysid, route.compid, heartbeat.autopilot,
                                      heartbeat.mav_type, route.link_name))
 

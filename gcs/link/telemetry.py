@@ -192,8 +192,8 @@ class Telemetry:
         self._notify(route.sysid)
 
     def _on_heartbeat(self, route: Route, hb: Heartbeat) -> None:
-        if route.heartbeat is None:  # not a vehicle (e.g. another GCS)
-            return
+        if route.heartbeat is None or self.network.route(route.sysid) is not route:
+            return  # not a vehicle (another GCS), or another component of it (camera, ...)
         rec = self._record(route)
         mode = self.profile_of(route.sysid).decode_mode(hb.base_mode, hb.custom_mode)
         if mode != rec.mode or hb.armed != rec.armed:

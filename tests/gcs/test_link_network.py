@@ -320,3 +320,33 @@ def test_tlog_holds_every_frame_in_and_out_readable_by_pymavlink(tmp_path):
     assert (255, "SET_POSITION_TARGET_LOCAL_NED") in kinds
     assert (255, "HEARTBEAT") in kinds
     assert all(t0 - 1 <= t <= time.time() + 1 for _, _, t in seen)
+
+
+def test_other_components_of_a_vehicle_do_not_steal_its_route_or_mode():
+    async def scenario():
+        net, transport, events = await shared_port()
+        tel = Telemetry(net, SharedClock(), FrameOffsets(), lambda s: PX4)
+        to = transport.local_address
+        autopilot = RawPeer(12, compid=1)
+        camera = RawPeer(12, compid=100)
+        camera.sock.close()
+        camera.sock = autopilot.sock  # same vehicle, same address, another component
+        try:
+            autopilot.heartbeat(to, base_mode=1 | 128, custom_mode=6 << 16)
+            await until(lambda: tel.snapshot(12) is not None and tel.snapshot(12).armed)
+            camera.send(mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3), to)
+            camera.send(mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3), to)
+            await until(lambda: net.component_route(12, 100) is not None
+                        and net.component_route(12, 100).sequence.received == 2)
+            assert net.route(12).compid == 1
+            snap = tel.snapshot(12)
+            assert (snap.mode, snap.armed) == ("OFFBOARD", True)
+            assert [e.compid for e in events if isinstance(e, VehicleDiscovered)] == [1]
+            assert not [e for e in events if isinstance(e, DuplicateSysid)]
+        finally:
+            autopilot.close()
+            await net.close()
+
+    run(scenario())
