@@ -320,7 +320,13 @@ async def run_preflight(link: GroundLink, sysids: list[int], policy: FailsafePol
     if policy.action is PolicyAction.REFUSE and report.problems:
         raise PreflightRefused(report.problems)
     for line in report.lines():
-        log.warning("preflight: %s", line)
+        log.info("preflight: %s", line)
+    for problem in report.problems:
+        log.warning("preflight: %s", problem.describe())
+    # Every vehicle has spoken by now, so every peer is known: a GCS HEARTBEAT now reaches all
+    # of them before the next command (PX4 refuses to arm with NAV_DLL_ACT set until it has
+    # heard its ground station; the periodic heartbeat could be up to a second away).
+    link.network.send_heartbeat()
     return report
 
 
