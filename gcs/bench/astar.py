@@ -19,6 +19,7 @@ Costs are asserted equal (all are optimal). Medians and p99 over repeats; ratios
 from __future__ import annotations
 
 import argparse
+import gc
 import itertools
 import json
 import platform
@@ -91,11 +92,18 @@ def _stats(times: list[float]) -> dict:
 
 
 def _timed(fn, repeats: int) -> tuple[list[float], object]:
+    """Wall times of ``repeats`` calls, with Python's cyclic GC collected first and paused
+    during the calls (the same for every implementation)."""
     times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
+    gc.collect()
+    gc.disable()
+    try:
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            out = fn()
+            times.append(time.perf_counter() - t0)
+    finally:
+        gc.enable()
     return times, out
 
 
@@ -130,9 +138,9 @@ def _compare_on_map(name: str, grid: VoxelGrid, start: np.ndarray, goal: np.ndar
     t0 = time.perf_counter()
     ours = grid_astar(occ, start, goal)
     first = time.perf_counter() - t0
-    times, ours = _timed(lambda: grid_astar(occ, start, goal), repeats)
-    out["ours"] = {**_stats(times), "first_call_s": first, "expansions": ours.expansions,
-                   "cost_m": ours.cost_cells * RES_M}
+    # Our repeats come in two blocks, before and after the peers, pooled: a burst of load
+    # from other jobs on this shared machine then cannot skew only our side.
+    ours_times, ours = _timed(lambda: grid_astar(occ, start, goal), (repeats + 1) // 2)
     times, ref = _timed(lambda: grid_astar(occ, start, goal, backend="python"), peer_repeats)
     out["ours_python_reference"] = {**_stats(times), "expansions": ref.expansions,
                                     "cost_m": ref.cost_cells * RES_M}
@@ -188,6 +196,9 @@ def _compare_on_map(name: str, grid: VoxelGrid, start: np.ndarray, goal: np.ndar
     spread = max(costs.values()) - min(costs.values())
     if not np.isfinite(spread) or spread > 1e-9 * max(costs.values()):
         raise AssertionError(f"{name}: A* costs differ between implementations: {costs}")
+    more, _ = _timed(lambda: grid_astar(occ, start, goal), repeats // 2)
+    out["ours"] = {**_stats(ours_times + more), "first_call_s": first,
+                   "expansions": ours.expansions, "cost_m": ours.cost_cells * RES_M}
     out["cost_equal"] = True
     med = out["ours"]["median_s"]
     out["speedup_vs_networkx"] = out["networkx"]["median_s"] / med

@@ -113,6 +113,21 @@ def path_length_m(path_ned_m: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
 
 
+def drop_collinear(path_ned_m: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """The path without repeated points and without vertices where the direction is unchanged."""
+    p = np.asarray(path_ned_m, float).reshape(-1, 3)
+    keep = np.ones(len(p), bool)
+    keep[1:] = np.linalg.norm(np.diff(p, axis=0), axis=1) > tol
+    p = p[keep]
+    if len(p) < 3:
+        return p
+    d = np.diff(p, axis=0)
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    turn = np.linalg.norm(np.cross(u[:-1], u[1:]), axis=1) > tol
+    turn |= np.einsum("ij,ij->i", u[:-1], u[1:]) < 0  # a reversal is a corner too
+    return np.vstack([p[:1], p[1:-1][turn], p[-1:]])
+
+
 @dataclass(frozen=True)
 class PlanResult:
     """A planner's answer. ``path_ned_m`` is (K, 3), empty (0, 3) unless ``status.solved``;

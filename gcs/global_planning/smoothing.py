@@ -25,24 +25,15 @@ from dataclasses import replace
 import numpy as np
 
 from gcs.global_planning.astar import AStarPlanner
-from gcs.global_planning.problem import ParamSpec, PlanningProblem, PlanResult, path_length_m
+from gcs.global_planning.problem import (
+    ParamSpec,
+    PlanningProblem,
+    PlanResult,
+    drop_collinear,
+    path_length_m,
+)
 from gcs.global_planning.validity import ValidityChecker
 from gcs.model.geometry import as_points
-
-
-def drop_collinear(path_ned_m: np.ndarray, tol: float = 1e-9) -> np.ndarray:
-    """The path without repeated points and without vertices where the direction is unchanged."""
-    p = as_points(path_ned_m)
-    keep = np.ones(len(p), bool)
-    keep[1:] = np.linalg.norm(np.diff(p, axis=0), axis=1) > tol
-    p = p[keep]
-    if len(p) < 3:
-        return p
-    d = np.diff(p, axis=0)
-    u = d / np.linalg.norm(d, axis=1)[:, None]
-    turn = np.linalg.norm(np.cross(u[:-1], u[1:]), axis=1) > tol
-    turn |= np.einsum("ij,ij->i", u[:-1], u[1:]) < 0  # a reversal is a corner too
-    return np.vstack([p[:1], p[1:-1][turn], p[-1:]])
 
 
 def shortcut(path_ned_m: np.ndarray, checker: ValidityChecker) -> np.ndarray:

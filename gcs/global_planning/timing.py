@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.global_planning.smoothing import drop_collinear
+from gcs.global_planning.problem import drop_collinear
 from gcs.global_planning.validity import ValidityChecker
 from gcs.model.geometry import as_points
 from gcs.model.trajectory import Trajectory

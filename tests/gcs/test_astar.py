@@ -175,3 +175,14 @@ def test_planner_times_out_on_a_tiny_budget():
     res = AStarPlanner(resolution_m=0.2, backend="python").solve(problem)
     assert res.status is PlannerStatus.TIMEOUT
     assert res.stats.expansions >= 4096
+
+
+def test_planner_parameters_are_declared_and_validated():
+    names = [p.name for p in AStarPlanner.params()]
+    assert names == ["resolution_m", "extra_margin_m", "connect_radius_cells", "backend"]
+    with pytest.raises(ValueError, match=r"resolution_m must be in \[0.02, 0.5\]"):
+        AStarPlanner(resolution_m=0.8)
+    with pytest.raises(ValueError, match="backend must be one of"):
+        AStarPlanner(backend="cuda")
+    planner = AStarPlanner(resolution_m=0.5, extra_margin_m=0.1)
+    assert planner.inflation_m(0.3) == pytest.approx(0.3 + 0.1 + 0.5 * np.sqrt(3) / 2)

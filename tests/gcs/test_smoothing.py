@@ -9,8 +9,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gcs.global_planning.astar import AStarPlanner
-from gcs.global_planning.problem import PlannerStatus, PlanningProblem, path_length_m
-from gcs.global_planning.smoothing import SmoothedAStarPlanner, drop_collinear, smooth_path
+from gcs.global_planning.problem import (
+    PlannerStatus,
+    PlanningProblem,
+    drop_collinear,
+    path_length_m,
+)
+from gcs.global_planning.smoothing import SmoothedAStarPlanner, smooth_path
 from gcs.global_planning.validity import ValidityChecker
 from gcs.model.geometry import Box, Cylinder
 from gcs.model.world import Bounds, World
