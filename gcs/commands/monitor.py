@@ -63,7 +63,7 @@ def render_row(r: MonitorRow) -> str:
     n, e, d = r.pos_ned_m
     return (f"{r.sysid:>5}  {r.autopilot:<9.9}  {r.mode:<13.13}  {'yes' if r.armed else 'no':<5}"
             f"  {r.landed:<9.9}  {_num(n)}  {_num(e)}  {_num(d)}  {_num(r.rate_hz, 7, 1)}  "
-            f"{_num(r.last_heard_s, 6, 1)}s  {'LOST' if r.lost else 'ok'}")
+            f"{_num(r.last_heard_s, 6, 1)}s  {'LOST' if r.lost else 'ok':<4}")
 
 
 def render_table(rows: list[MonitorRow], title: str) -> str:
