@@ -27,6 +27,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "astar": ("gcs.bench.astar", "grid A* vs networkx/pathfinding3d, scaling, smoothing"),
     "sim": ("gcs.bench.sim", "physics/control step cost, single and batched; real-time capacity"),
     "global": ("gcs.bench.global_planning", "Table I (A*, RRT*, M-RRT*...) and Fig 9 sweep"),
+    "fleet": ("gcs.bench.fleet", "sim-fleet real-time capacity: process per vehicle vs batched"),
     "link": ("gcs.bench.link", "100 sim vehicles: GCS CPU, setpoint jitter, latency vs pymavlink"),
 }
 

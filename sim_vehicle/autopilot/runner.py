@@ -50,6 +50,7 @@ class LoopStats:
     late_ticks: int = 0
     skipped_sim_s: float = 0.0
     lateness_s: list[float] = field(default_factory=list)
+    behind_s: list[float] = field(default_factory=list)  # simulated time to catch up per tick
     wall_start_s: float = 0.0
     cpu_start_s: float = 0.0
 
@@ -63,6 +64,7 @@ class LoopStats:
         wall = time.monotonic() - self.wall_start_s
         cpu = time.process_time() - self.cpu_start_s
         lat = np.array(self.lateness_s) if self.lateness_s else np.zeros(1)
+        behind = np.array(self.behind_s) if self.behind_s else np.zeros(1)
         return {
             "vehicles": count,
             "ticks": self.ticks,
@@ -70,6 +72,8 @@ class LoopStats:
             "late_fraction": self.late_ticks / max(1, self.ticks),
             "lateness_p50_s": float(np.percentile(lat, 50)),
             "lateness_p99_s": float(np.percentile(lat, 99)),
+            "behind_p50_s": float(np.percentile(behind, 50)),
+            "behind_p99_s": float(np.percentile(behind, 99)),
             "skipped_sim_s": self.skipped_sim_s,
             "wall_s": wall,
             "cpu_s": cpu,
@@ -121,6 +125,8 @@ class VehicleHost:
 
     def _tick(self) -> None:
         behind = self.clock.now_s() - (self.t0_s + self._advanced_s)
+        if len(self.stats.behind_s) < LATENESS_SAMPLES:
+            self.stats.behind_s.append(behind)
         if behind > MAX_CATCH_UP_S:
             skip = behind - MAX_CATCH_UP_S
             self.t0_s += skip
