@@ -82,6 +82,7 @@ class Commander:
         self.texts: deque[tuple[int, str]] = deque(maxlen=32)
         self.failures: set[str] = set()
         self.battery_remaining = 1.0
+        self._battery_warned = False
         self.setpoint: Target | None = None
         self.setpoint_t_s = -math.inf
         self.gcs_heartbeat_t_s = -math.inf
@@ -204,6 +205,9 @@ class Commander:
         """Run failsafes, auto-disarm and the current task; return what to fly."""
         self._snap = snap
         self.battery_remaining = battery_remaining
+        if not self._battery_warned and battery_remaining < self.params.get("BAT_LOW_THR"):
+            self._battery_warned = True
+            self._say(WARNING, f"Low battery: {100 * battery_remaining:.0f}% remaining")
         if self.armed:
             self._auto_disarm(t_s, snap)
         self._select(t_s)

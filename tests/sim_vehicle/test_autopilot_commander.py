@@ -236,3 +236,11 @@ def test_home_is_set_at_arming():
     c.update(0.0, snap((3.0, 4.0, 0.0)), 1.0)
     c.request_arm(0.0)
     np.testing.assert_allclose(c.home_ned_m, [3.0, 4.0, 0.0])
+
+
+def test_low_battery_warns_once():
+    c = make()
+    c.update(0.0, snap(), 0.5)
+    c.update(0.1, snap(), 0.14)  # below BAT_LOW_THR 0.15
+    c.update(0.2, snap(), 0.13)
+    assert [t for t in texts(c) if "Low battery" in t] == ["Low battery: 14% remaining"]

@@ -298,3 +298,18 @@ def test_clock_maps_wall_to_sim_time():
             SimClock(0.0, bad)
     with pytest.raises(ClockError, match="--epoch"):
         SimClock(math.nan, 1.0)
+
+
+def test_parameter_table_in_docs_matches_the_store():
+    from pathlib import Path
+
+    doc = (Path(__file__).parents[2] / "docs" / "sim_vehicle.md").read_text()
+    rows = {}
+    for line in doc.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 6 and cells[1] in ("REAL32", "INT32"):
+            rows[cells[0]] = (cells[1], float(cells[2]))
+    store = ParamStore(param_specs(ControlLimits()))
+    assert set(rows) == {s.name for s in store}
+    for spec in store:
+        assert rows[spec.name] == (spec.kind.name, pytest.approx(spec.default)), spec.name
