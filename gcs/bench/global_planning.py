@@ -21,13 +21,14 @@ import json
 import os
 import platform
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
 from gcs.bench.global_ompl import ompl_available, seed_ompl, solve_ompl_rrtstar
 from gcs.global_planning.catalog import LABELS, make_planner
-from gcs.global_planning.problem import PlanningProblem, PlanResult
+from gcs.global_planning.problem import PlannerStatus, PlanningProblem, PlanResult, PlanStats
 from gcs.global_planning.timing import time_parametrize
 from gcs.global_planning.validity import ValidityChecker
 from gcs.model.geometry import Cylinder
@@ -90,9 +91,15 @@ def run_planner(name: str, problem: PlanningProblem, seeds: int, checker: Validi
     """One untimed warm-up solve (numba compilation, imports), then ``seeds`` solves, each
     with a fresh planner so A* rebuilds its grid every time."""
     def once(seed: int) -> PlanResult:
-        if name == "ompl-rrt":
-            return solve_ompl_rrtstar(problem, seed=seed, **params)
-        return make_planner(name, **params).solve(problem, seed)
+        t0 = time.perf_counter()
+        try:
+            if name == "ompl-rrt":
+                return solve_ompl_rrtstar(problem, seed=seed, **params)
+            return make_planner(name, **params).solve(problem, seed)
+        except (ArithmeticError, AssertionError, LookupError, RuntimeError, ValueError) as exc:
+            # A planner bug must not lose the other rows: record it as a failed run.
+            stats = PlanStats(time.perf_counter() - t0, extra={"error": repr(exc)})
+            return PlanResult.failure(PlannerStatus.NO_PATH, f"planner raised {exc!r}", stats)
 
     once(seeds)
     return [once(seed) for seed in range(seeds)]
@@ -113,6 +120,7 @@ def table_row(name: str, results: list[PlanResult], checker: ValidityChecker,
         "planner": name, "label": LABELS.get(name, "OMPL RRT*"), "runs": len(results),
         "success_rate": len(ok) / len(results),
         "statuses": sorted({r.status.value for r in results}),
+        "errors": sorted({r.stats.extra["error"] for r in results if "error" in r.stats.extra}),
         "time_s": _pct([r.stats.time_s for r in results]),
         "path_length_m": _pct([r.cost_m for r in ok]),
         "nodes": _pct([float(r.stats.nodes) for r in results]),
@@ -164,7 +172,7 @@ def sweep(problem: PlanningProblem, checker: ValidityChecker, iterations: list[i
             row = table_row(name, res, checker, energy=False, deterministic=False)
             out[name].append({"iterations": it, "time_s": row["time_s"]["median"],
                               "path_length_m": row["path_length_m"]["median"],
-                              "success_rate": row["success_rate"]})
+                              "success_rate": row["success_rate"], "errors": row["errors"]})
     for name in ("astar", "astar-smooth"):
         out[name] = []
         for res_m in resolutions:
@@ -172,13 +180,13 @@ def sweep(problem: PlanningProblem, checker: ValidityChecker, iterations: list[i
             row = table_row(name, res, checker, energy=False, deterministic=True)
             out[name].append({"resolution_m": res_m, "time_s": row["time_s"]["median"],
                               "path_length_m": row["path_length_m"]["median"],
-                              "success_rate": row["success_rate"]})
+                              "success_rate": row["success_rate"], "errors": row["errors"]})
     return out
 
 
 def _figures(png_dir: Path, problem: PlanningProblem, rows: list[dict], sweeps: dict,
              sample_paths: dict[str, np.ndarray]) -> list[str]:
-    from gcs.bench.global_plots import plot_table1
+    from gcs.bench.global_plots import plot_table1, plot_trees
     from gcs.global_planning.plot import plot_plan, plot_tradeoff
 
     png_dir.mkdir(parents=True, exist_ok=True)
@@ -186,6 +194,19 @@ def _figures(png_dir: Path, problem: PlanningProblem, rows: list[dict], sweeps: 
     files.append(plot_plan(png_dir / "global_paths.png", problem.world, problem.start_ned_m,
                            problem.goal_ned_m, sample_paths,
                            title="Table I map, seed 0 (RRT*/M-RRT*: 500 iterations)"))
+    panels = []
+    for name in ("rrt", "mrrt"):
+        planner = make_planner(name)
+        search = planner.start(problem, 0)
+        for _ in range(planner.config["iterations"]):
+            search.iterate()
+        res = search.result(0.0, "iterations")
+        t = search.tree
+        panels.append((f"{LABELS[name]}, seed 0, {planner.config['iterations']} iterations: "
+                       f"{res.cost_m:.2f} m", t.points.copy(), t.parent[: t.size].copy(),
+                       res.path_ned_m))
+    files.append(plot_trees(png_dir / "global_trees.png", problem.world, problem.start_ned_m,
+                            problem.goal_ned_m, panels))
     series = {}
     for name, pts in sweeps.items():
         tag = "iterations" if name in ("rrt", "mrrt") else "resolution_m"
@@ -241,7 +262,8 @@ def run(args: argparse.Namespace) -> int:
                    else None},
         "table1": rows, "paper_table1": PAPER_TABLE1, "ordering": orderings(rows),
         "sweep": sweeps, "notes": notes,
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                    "loadavg_1_5_15_at_end": list(os.getloadavg())},
     }
     if args.png_dir is not None:
         out["figures"] = _figures(args.png_dir, problem, rows, sweeps, samples)

@@ -60,4 +60,32 @@ def plot_table1(out_png: Path, rows: list[dict], paper: dict[str, dict]) -> Path
     return out_png
 
 
-__all__ = ["plot_table1"]
+__all__ = ["plot_table1", "plot_trees"]
+
+
+def plot_trees(out_png: Path, world, start_ned_m: np.ndarray, goal_ned_m: np.ndarray,
+               panels: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]) -> Path:
+    """Fig 3-style top views: per panel (title, node points (N, 3), parent index (N,),
+    path (K, 3)); tree edges thin grey, the path thick."""
+    from gcs.global_planning.plot import draw_obstacles_top
+
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 5.5))
+    lo, hi = world.bounds.min_ned_m, world.bounds.max_ned_m
+    for ax, (title, pts, parent, path) in zip(np.atleast_1d(axes), panels, strict=True):
+        draw_obstacles_top(ax, world)
+        kids = np.flatnonzero(parent >= 0)
+        for k in kids:
+            a, b = pts[parent[k]], pts[k]
+            ax.plot([a[1], b[1]], [a[0], b[0]], color="0.6", lw=0.5)
+        if len(path):
+            ax.plot(path[:, 1], path[:, 0], color="#d62728", lw=2.2)
+        ax.scatter([start_ned_m[1]], [start_ned_m[0]], c="k", s=60, zorder=4)
+        ax.scatter([goal_ned_m[1]], [goal_ned_m[0]], c="gold", marker="*", s=150,
+                   edgecolors="k", zorder=4)
+        ax.set(xlim=(lo[1], hi[1]), ylim=(lo[0], hi[0]), aspect="equal", title=title,
+               xlabel="east (m)", ylabel="north (m)")
+    fig.tight_layout()
+    out_png = Path(out_png)
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    return out_png

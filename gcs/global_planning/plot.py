@@ -56,7 +56,8 @@ def _box_edges(lo: np.ndarray, hi: np.ndarray) -> list[tuple[float, ...]]:
     return edges
 
 
-def _draw_obstacles_top(ax, world: World) -> None:
+def draw_obstacles_top(ax, world: World) -> None:
+    """Top view (x east, y north) of the static obstacles on a matplotlib axis."""
     for shape in world.obstacles:
         if isinstance(shape, Cylinder):
             ax.add_patch(Circle((shape.centre_ne_m[1], shape.centre_ne_m[0]), shape.radius_m,
@@ -81,7 +82,7 @@ def plot_plan(out_png: Path, world: World, start_ned_m: np.ndarray, goal_ned_m: 
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax2 = fig.add_subplot(1, 2, 2)
     _draw_obstacles_3d(ax3, world)
-    _draw_obstacles_top(ax2, world)
+    draw_obstacles_top(ax2, world)
     if tree_edges_ned_m is not None and len(tree_edges_ned_m):
         for seg in tree_edges_ned_m:
             ax2.plot(seg[:, 1], seg[:, 0], color="0.75", lw=0.4, zorder=1)
@@ -146,4 +147,4 @@ def plot_tradeoff(out_png: Path, series: Mapping[str, Sequence[tuple[float, floa
     return out_png
 
 
-__all__ = ["plot_plan", "plot_tradeoff"]
+__all__ = ["draw_obstacles_top", "plot_plan", "plot_tradeoff"]

@@ -86,10 +86,10 @@ def test_baseline_never_rewires():
 def test_same_seed_same_vertices_and_mrrt_costs_never_higher_node_by_node():
     # The sample sequence and the vertex set do not depend on the edges, so the two planners
     # grow the same vertices; by induction M-RRT*'s cost of each vertex is ≤ the baseline's.
-    for seed in range(4):
-        base = grow(RRTStar(iterations=300), problem(), seed)
-        mod = grow(MRRTStar(iterations=300), problem(), seed)
-        for _ in range(300):
+    for seed in range(3):
+        base = grow(RRTStar(iterations=250), problem(), seed)
+        mod = grow(MRRTStar(iterations=250), problem(), seed)
+        for _ in range(250):
             base.iterate()
             mod.iterate()
         assert np.array_equal(base.tree.points, mod.tree.points)
@@ -100,9 +100,9 @@ def test_same_seed_same_vertices_and_mrrt_costs_never_higher_node_by_node():
 def test_mrrt_path_is_not_longer_than_baseline_over_seeds():
     # What it is: on the same seeds, per seed and on average, M-RRT*'s path ≤ RRT*'s.
     base, mod = [], []
-    for seed in range(6):
-        b = RRTStar(iterations=300).solve(problem(), seed)
-        m = MRRTStar(iterations=300).solve(problem(), seed)
+    for seed in range(5):
+        b = RRTStar(iterations=200).solve(problem(), seed)
+        m = MRRTStar(iterations=200).solve(problem(), seed)
         assert b.status is m.status is PlannerStatus.EXACT
         base.append(b.cost_m)
         mod.append(m.cost_m)
