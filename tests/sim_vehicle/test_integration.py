@@ -527,3 +527,23 @@ def test_example_client_flies_its_square(vehicle, client, spawn):
     assert proc.returncode == 0, out + err
     assert out.count("reached") == 5
     assert "landed and disarmed" in out
+
+
+def test_command_int_timesync_ping_and_an_extra_gcs_peer(vehicle, client):
+    gcs = client(source_system=254)
+    c, _, sysid = connect(vehicle, client, "--gcs", f"udpout:127.0.0.1:{gcs.port}")
+    assert gcs.heartbeat() is not None  # the --gcs peer gets the telemetry too
+    assert gcs.position(sysid) is not None
+    c.drain()
+    c.mav.command_int_send(sysid, 1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_DO_SET_MODE, 0,
+                           0, 1, 3, 0, 0, 0, 0, 0)
+    ack = c.recv("COMMAND_ACK", 2, lambda m: m.command == mavlink.MAV_CMD_DO_SET_MODE)
+    assert ack.result == ACCEPTED
+    assert custom_mode(c, sysid, POSCTL) is not None
+    c.mav.timesync_send(0, 123456789)
+    reply = c.recv("TIMESYNC", 2, lambda m: m.ts1 == 123456789)
+    assert reply is not None
+    assert reply.tc1 > 0
+    c.mav.ping_send(777, 5, 0, 0)
+    pong = c.recv("PING", 2, lambda m: m.seq == 5)
+    assert (pong.time_usec, pong.target_system) == (777, 255)
