@@ -1,0 +1,279 @@
+"""``gcs bench link``: one ground station, 100 simulated vehicles (sim-fleet, batched), 20 Hz
+setpoints out, 30 Hz LOCAL_POSITION_NED in.
+
+Measured over a window of ``--seconds`` (after a warm-up), in one run:
+
+- the ground station's CPU: process CPU time (user + system, ``getrusage``) / wall time of
+  this process, which runs nothing but the link's event loop during the window;
+- setpoint timing: the stream's tick lateness (tick time − its absolute deadline) and the
+  interval between consecutive setpoints to one vehicle (|Δt − 50 ms|), p50/p99;
+- one-way setpoint latency, send stamp → receive stamp at the vehicle end: two probe vehicles
+  (a bare-socket process, :mod:`gcs.bench.link_peers`) are streamed to like the 100 others,
+  the first and the last in each tick; the send stamp is taken just before the link's
+  ``sendto``. The peer: pymavlink's own ``udpout`` connection sending the same message from
+  its own process at 20 Hz, received by the same probe code. Ratios ours/raw at p50 and p99.
+
+Every process started here is stopped by its PID (the fleet through
+:class:`~gcs.runtime.supervisor.SimSupervisor`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import resource
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gcs.clock import SharedClock
+from gcs.link import GroundLink, LinkConfig, sitl_api_url
+from gcs.link.mavlink_env import mavlink
+from gcs.runtime.supervisor import FleetLaunch, SimSupervisor
+
+SETPOINT_ID = mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
+PROBE_SYSIDS = (250, 251)  # streamed first and last in each tick
+QUIET = (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_VFR_HUD,
+         mavlink.MAVLINK_MSG_ID_ALTITUDE, mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+         mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print JSON (the only format)")
+    parser.add_argument("--vehicles", type=int, default=100)
+    parser.add_argument("--per-process", type=int, default=25)
+    parser.add_argument("--first-instance", type=int, default=100)
+    parser.add_argument("--seconds", type=float, default=30.0, help="measurement window")
+    parser.add_argument("--warmup", type=float, default=4.0)
+    parser.add_argument("--rate", type=float, default=20.0, help="setpoint rate [Hz]")
+    parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+
+
+def _pcts(values, scale: float = 1.0) -> dict[str, float]:
+    a = np.asarray(values, float) * scale
+    if len(a) == 0:
+        return {"n": 0}
+    return {"p50": round(float(np.percentile(a, 50)), 4),
+            "p99": round(float(np.percentile(a, 99)), 4), "n": len(a)}
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def match_latencies(sent: list[tuple[int, int]], received: list[tuple[int, int]]) -> list[int]:
+    """One-way latencies [ns]: each send (seq, t) with the next receive of the same seq
+    (both in order; a send without its receive within 8 datagrams counts as lost)."""
+    out, j = [], 0
+    for seq, t_send in sent:
+        while j < len(received) and received[j][1] < t_send:
+            j += 1  # received before this send: not its datagram
+        for k in range(j, min(j + 8, len(received))):
+            if received[k][0] == seq:
+                out.append(received[k][1] - t_send)
+                j = k + 1
+                break
+    return out
+
+
+class _SendStamps:
+    """Wraps one transport's ``send_to``: (seq, t_ns) of every setpoint it sends."""
+
+    def __init__(self, transport) -> None:
+        self.stamps: list[tuple[int, int]] = []
+        self._send = transport.send_to
+        transport.send_to = self
+
+    def __call__(self, buf: bytes, address) -> None:
+        if buf[0] == 0xFD and int.from_bytes(buf[7:10], "little") == SETPOINT_ID:
+            self.stamps.append((buf[4], time.monotonic_ns()))
+        self._send(buf, address)
+
+
+def _spawn_peer(*argv: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "gcs.bench.link_peers", *argv],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _stop(proc: subprocess.Popen | None) -> None:
+    if proc is None:
+        return
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    for stream in (proc.stdout, proc.stderr):
+        if stream is not None:
+            stream.close()
+
+
+async def _bench(args: argparse.Namespace, tmp: Path) -> dict:
+    n, first = args.vehicles, args.first_instance
+    ids = [first + k + 1 for k in range(n)]
+    urls = tuple(sitl_api_url(first + k) for k in range(n))
+    clock = SharedClock()
+    link = GroundLink(LinkConfig(connections=("udpin:127.0.0.1:0", "udpin:127.0.0.1:0", *urls),
+                                 stream_rate_hz=args.rate), clock)
+    spawn = np.array([[2.0 * (k // 10), 2.0 * (k % 10), 0.0] for k in range(n)])
+    # The vehicles stand on the ground: their physics is not what is measured, so it runs at
+    # 250/125 Hz to leave CPU for the ground station on a small machine.
+    sim_args = ("--mavlink-mode", "normal", "--physics-hz", "250", "--control-hz", "125")
+    sup = SimSupervisor(FleetLaunch(n, first, spawn, args.per_process, extra_args=sim_args), clock)
+    probe = raw = None
+    raw_port = _free_udp_port()
+    window_s = args.seconds
+    try:
+        await link.start()
+        probe_ports = [t.local_address[1] for t in link.network.transports[:2]]
+        stamps = [_SendStamps(t) for t in link.network.transports[:2]]
+        probe_args = ["probe", "--raw-port", str(raw_port), "--out", str(tmp / "probe.json"),
+                      "--seconds", str(window_s + args.warmup + 120)]
+        for sysid, port in zip(PROBE_SYSIDS, probe_ports, strict=True):
+            probe_args += ["--sysid", str(sysid), "--gcs-port", str(port)]
+        probe = _spawn_peer(*probe_args)
+        t_start = time.monotonic()
+        await asyncio.to_thread(sup.start, 60.0)
+        await link.wait_for_vehicles(sysids=[*PROBE_SYSIDS, *ids], timeout_s=60)
+        startup_s = time.monotonic() - t_start
+        fleet = link.fleet(ids)
+        rates = await fleet.run(lambda v: v.set_message_interval(
+            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 30.0))
+        for msg_id in QUIET:
+            await fleet.run(lambda v, m=msg_id: v.set_message_interval(m, 0))
+        stream = link.stream
+        order = [PROBE_SYSIDS[0], *ids, PROBE_SYSIDS[1]]
+        for s in order:
+            snap = link.telemetry.snapshot(s)
+            if snap is not None and snap.has_position:
+                stream.set_point(s, snap.pos_ned_m)
+            stream.enable(s)
+        ticks: list[int] = []
+        tick = stream.tick
+
+        def stamped_tick(t_s: float | None = None) -> None:
+            ticks.append(time.monotonic_ns())
+            tick(t_s)
+
+        stream.tick = stamped_tick
+        await asyncio.sleep(args.warmup)
+
+        positions = [0]
+        vehicle_ids = set(ids)
+
+        def count_position(route, sample) -> None:
+            if route.sysid in vehicle_ids:
+                positions[0] += 1
+
+        link.network.subscribe(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, count_position)
+        lateness_from = len(stream.stats.lateness_s)
+        sent_from = stream.stats.sent
+        stamp_from = [len(s.stamps) for s in stamps]
+        raw = _spawn_peer("raw", "--raw-port", str(raw_port), "--rate", str(args.rate),
+                          "--seconds", str(window_s), "--out", str(tmp / "raw.json"))
+        ru0, w0, w0_ns = resource.getrusage(resource.RUSAGE_SELF), time.monotonic(), \
+            time.monotonic_ns()
+        await asyncio.sleep(window_s)
+        ru1, w1 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
+        wall = w1 - w0
+        cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+        lateness = list(stream.stats.lateness_s)[lateness_from:] \
+            if len(stream.stats.lateness_s) < stream.stats.lateness_s.maxlen else \
+            list(stream.stats.lateness_s)[-int(window_s * args.rate):]
+        sent = stream.stats.sent - sent_from
+        window_ticks = [t for t in ticks if t >= w0_ns]
+        await asyncio.to_thread(raw.wait, 30)
+    finally:
+        await link.close()
+        await asyncio.to_thread(sup.stop)
+        _stop(raw)
+        _stop(probe)
+    received = json.loads((tmp / "probe.json").read_text())["received"]
+    raw_sent = json.loads((tmp / "raw.json").read_text())
+
+    def recv(name: str) -> list[tuple[int, int]]:
+        return [(seq, t) for seq, mid, t in received[name] if mid == SETPOINT_ID]
+
+    ours = {}
+    for label, sysid, st, k in (("first_in_tick", PROBE_SYSIDS[0], stamps[0], 0),
+                                ("last_in_tick", PROBE_SYSIDS[1], stamps[1], 1)):
+        window = st.stamps[stamp_from[k]:]
+        lat = match_latencies(window, recv(f"vehicle{sysid}"))
+        intervals = np.diff([t for _, t in window]) / 1e6
+        ours[label] = {"latency_us": _pcts(lat, 1e-3), "lost": len(window) - len(lat),
+                       "interval_jitter_ms": _pcts(np.abs(intervals - 1000.0 / args.rate))}
+    last_recv = recv(f"vehicle{PROBE_SYSIDS[1]}")
+    tick_to_recv = _tick_to_receive(window_ticks, last_recv)
+    raw_lat = match_latencies([(s, t) for s, t in raw_sent], recv("raw"))
+    raw_pcts = _pcts(raw_lat, 1e-3)
+    first_lat = ours["first_in_tick"]["latency_us"]
+    last_lat = ours["last_in_tick"]["latency_us"]
+    late_ms = _pcts(lateness, 1e3)
+    report = {
+        "bench": "link",
+        "vehicles": n,
+        "per_process": args.per_process,
+        "window_s": round(wall, 3),
+        "startup_s": round(startup_s, 2),
+        "rate_commands_failed": len(rates.failed),
+        "gcs_cpu_fraction": round(cpu / wall, 4),
+        "setpoints_out_hz_per_vehicle": round(sent / wall / (n + 2), 2),
+        "position_in_hz_per_vehicle": round(positions[0] / wall / n, 2),
+        "tick_lateness_ms": late_ms,
+        "ours": ours,
+        "tick_start_to_receive_last_us": _pcts(tick_to_recv, 1e-3),
+        "raw_pymavlink": {"latency_us": raw_pcts, "lost": len(raw_sent) - len(raw_lat)},
+        "latency_ratio_first_vs_raw": _ratios(first_lat, raw_pcts),
+        "latency_ratio_last_vs_raw": _ratios(last_lat, raw_pcts),
+    }
+    report["targets"] = {
+        "gcs_under_one_core": report["gcs_cpu_fraction"] < 1.0,
+        "tick_jitter_p99_under_5ms": late_ms.get("p99", 1e9) < 5.0,
+        "latency_p50_within_2x_raw": report["latency_ratio_first_vs_raw"].get("p50", 1e9) <= 2,
+        # Not a ground-station figure: whether the simulated fleet kept up (30 Hz in); when it
+        # did not (a loaded machine), the CPU figure is for a lighter inbound load.
+        "fleet_delivered_30hz": report["position_in_hz_per_vehicle"] >= 27.0,
+    }
+    return report
+
+
+def _ratios(ours: dict, raw: dict) -> dict[str, float]:
+    if not ours.get("n") or not raw.get("n"):
+        return {}
+    return {q: round(ours[q] / raw[q], 3) for q in ("p50", "p99")}
+
+
+def _tick_to_receive(ticks_ns: list[int], received: list[tuple[int, int]]) -> list[int]:
+    """For each receive, the time since the latest tick start before it."""
+    t = np.asarray(ticks_ns, np.int64)
+    out = []
+    for _, r in received:
+        k = int(np.searchsorted(t, r)) - 1
+        if 0 <= k < len(t) and r - t[k] < 50_000_000:
+            out.append(r - int(t[k]))
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    with tempfile.TemporaryDirectory(prefix="gcs-bench-link-") as tmp:
+        report = asyncio.run(_bench(args, Path(tmp)))
+    report["cpu_count"] = os.cpu_count()
+    report["load_avg_1m"] = round(os.getloadavg()[0], 2)
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n", encoding="utf-8")
+    return 0
