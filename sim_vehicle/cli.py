@@ -142,7 +142,7 @@ def vehicle_main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, stop)
     try:
         vehicles = build_vehicles(args)
-        clock = SimClock(time.monotonic() if args.epoch is None else args.epoch, args.speedup)
+        clock = SimClock.from_options(args.epoch, args.speedup)
         rates = Rates(args.physics_hz, args.control_hz, args.tick_hz)
         host = VehicleHost(clock, load_airframe(args.params), vehicles, rates)
     except (OptionError, *SETUP_ERRORS) as exc:
@@ -186,7 +186,7 @@ def fleet_main(argv: list[str] | None = None) -> int:
     try:
         homes = fleet_mod.layout(args.count, args.layout, args.spacing)
         per = args.per_process or fleet_mod.auto_per_process(args.count)
-        clock = SimClock(time.monotonic() if args.epoch is None else args.epoch, args.speedup)
+        clock = SimClock.from_options(args.epoch, args.speedup)
         plans = [fleet_mod.ProcessPlan(p.first_instance + args.first_instance, p.homes_ned_m)
                  for p in fleet_mod.plan(args.count, per, homes)]
         run = fleet_mod.Fleet(plans, clock.epoch_monotonic_s, clock.speedup, extra)

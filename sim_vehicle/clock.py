@@ -35,6 +35,21 @@ class SimClock:
             raise ClockError(f"--speedup = {self.speedup!r}: must be a finite number > 0")
 
     @classmethod
+    def from_options(cls, epoch_monotonic_s: float | None, speedup: float) -> SimClock:
+        """The clock of ``--epoch``/``--speedup`` (no epoch: simulated time 0 is now).
+
+        An epoch more than an hour in the future is refused: it is almost certainly a
+        ``time.time()`` reading, and the process would wait for it forever."""
+        now = time.monotonic()
+        if epoch_monotonic_s is None:
+            return cls(now, speedup)
+        clock = cls(epoch_monotonic_s, speedup)
+        if epoch_monotonic_s > now + 3600.0:
+            raise ClockError(f"--epoch = {epoch_monotonic_s!r}: {epoch_monotonic_s - now:.0f} s "
+                             "in the future; pass a time.monotonic() reading, not time.time()")
+        return clock
+
+    @classmethod
     def starting_now(cls, speedup: float = 1.0) -> SimClock:
         """A clock whose simulated time is 0 at this instant."""
         return cls(time.monotonic(), speedup)

@@ -17,6 +17,7 @@ import selectors
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -120,13 +121,18 @@ class Fleet:
         self.speedup = speedup
         self.extra_args = extra_args
         self.children: list[subprocess.Popen] = []
+        self._stderr: list = []
         self.vehicles: list[dict[str, object]] = []
 
     def start(self) -> None:
         for p in self.plans:
+            # stderr goes to a file, not a pipe: nobody reads it after the start, and a full
+            # pipe would block the child.
+            err = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 (closed in stop())
+            self._stderr.append(err)
             self.children.append(subprocess.Popen(
                 child_command(p, self.epoch_s, self.speedup, self.extra_args),
-                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+                stdout=subprocess.PIPE, stderr=err, text=True))
         try:
             self._wait_ready()
         except BaseException:
@@ -149,12 +155,15 @@ class Fleet:
                 line = child.stdout.readline()
                 if not line:  # EOF: the child died
                     sel.unregister(child.stdout)
-                    err = (child.stderr.read() or "").strip().splitlines()
+                    child.wait(STOP_GRACE_S)
+                    stream = self._stderr[self.children.index(child)]
+                    stream.seek(0)
+                    err = stream.read().strip().splitlines()
                     raise FleetError(f"vehicle process {child.pid} exited: "
                                      f"{err[-1] if err else 'no message'}")
                 info = json.loads(line)
                 if info.get("event") == "ready":
-                    self.vehicles += info["vehicles"]
+                    self.vehicles += [{**v, "pid": child.pid} for v in info["vehicles"]]
                     pending.discard(child)
                     sel.unregister(child.stdout)
         sel.close()
@@ -176,9 +185,9 @@ class Fleet:
                 child.kill()
                 child.wait()
         for child in self.children:
-            for stream in (child.stdout, child.stderr):
-                if stream is not None:
-                    stream.close()
+            child.stdout.close()
+        for stream in self._stderr:
+            stream.close()
 
 
 if __name__ == "__main__":  # python -m sim_vehicle.fleet == sim-fleet

@@ -123,12 +123,18 @@ class Commander:
     def on_gcs_heartbeat(self, t_s: float) -> None:
         self.gcs_heartbeat_t_s = t_s
 
-    def request_mode(self, state: NavState, t_s: float) -> int:
-        """DO_SET_MODE / SET_MODE / mode commands: MAV_RESULT."""
+    def request_mode(self, state: NavState, t_s: float,
+                     takeoff_goal_down_m: float | None = None) -> int:
+        """DO_SET_MODE / SET_MODE / mode commands: MAV_RESULT.
+
+        Takeoff selected as a mode (not by NAV_TAKEOFF) climbs to home + MIS_TAKEOFF_ALT."""
         if not state.simulated:
             return self._reject_mode(state, t_s)
         if state is NavState.OFFBOARD and not self.setpoint_fresh(t_s):
             return self._reject_mode(state, t_s)
+        if state is NavState.AUTO_TAKEOFF:
+            self._takeoff_goal_down_m = (self.home_ned_m[2] - self.params.get("MIS_TAKEOFF_ALT")
+                                         if takeoff_goal_down_m is None else takeoff_goal_down_m)
         self.user_mode = state
         if not state.prevents_arming:
             self.after_disarm = state
@@ -146,8 +152,7 @@ class Commander:
         else:
             level = CRITICAL if math.isfinite(alt_amsl_m) and alt_amsl_m < minimum - 0.1 else INFO
             self._say(level, f"Using minimum takeoff altitude: {minimum - home_amsl:.2f} m")
-        self._takeoff_goal_down_m = self.origin_alt_amsl_m - alt
-        return self.request_mode(NavState.AUTO_TAKEOFF, t_s)
+        return self.request_mode(NavState.AUTO_TAKEOFF, t_s, self.origin_alt_amsl_m - alt)
 
     def request_arm(self, t_s: float) -> int:
         if self.armed:

@@ -244,3 +244,13 @@ def test_low_battery_warns_once():
     c.update(0.1, snap(), 0.14)  # below BAT_LOW_THR 0.15
     c.update(0.2, snap(), 0.13)
     assert [t for t in texts(c) if "Low battery" in t] == ["Low battery: 14% remaining"]
+
+
+def test_takeoff_selected_as_a_mode_uses_the_current_mis_takeoff_alt():
+    c = make()
+    c.params.set("MIS_TAKEOFF_ALT", 7.0)
+    assert c.request_mode(NavState.AUTO_TAKEOFF, 0.0) == ACCEPTED
+    c.request_arm(0.0)
+    done = c.update(30.0, snap((0, 0, -7.0), landed=False, armed=True), 1.0)
+    assert c.nav_state is NavState.AUTO_LOITER
+    assert done.target.pos_ned_m[2] == pytest.approx(-7.0)

@@ -313,3 +313,12 @@ def test_parameter_table_in_docs_matches_the_store():
     assert set(rows) == {s.name for s in store}
     for spec in store:
         assert rows[spec.name] == (spec.kind.name, pytest.approx(spec.default)), spec.name
+
+
+def test_clock_refuses_a_wall_clock_epoch():
+    import time
+
+    with pytest.raises(ClockError, match=r"time\.monotonic\(\) reading, not time\.time\(\)"):
+        SimClock.from_options(time.time(), 1.0)
+    clock = SimClock.from_options(None, 2.0)
+    assert clock.now_s() == pytest.approx(0.0, abs=0.05)
