@@ -6,7 +6,9 @@ Measured over a window of ``--seconds`` (after a warm-up), in one run:
 - the ground station's CPU: process CPU time (user + system, ``getrusage``) / wall time of
   this process, which runs nothing but the link's event loop during the window;
 - setpoint timing: the stream's tick lateness (tick time − its absolute deadline) and the
-  interval between consecutive setpoints to one vehicle (|Δt − 50 ms|), p50/p99;
+  interval between consecutive setpoints to one vehicle (|Δt − 50 ms|), p50/p99; the peer:
+  the same lateness of a bare ``time.sleep`` loop (the raw sender below) in the same run,
+  which shows what the machine's scheduler alone costs;
 - one-way setpoint latency, send stamp → receive stamp at the vehicle end: two probe vehicles
   (a bare-socket process, :mod:`gcs.bench.link_peers`) are streamed to like the 100 others,
   the first and the last in each tick; the send stamp is taken just before the link's
@@ -216,7 +218,7 @@ async def _bench(args: argparse.Namespace, tmp: Path) -> dict:
                        "interval_jitter_ms": _pcts(np.abs(intervals - 1000.0 / args.rate))}
     last_recv = recv(f"vehicle{PROBE_SYSIDS[1]}")
     tick_to_recv = _tick_to_receive(window_ticks, last_recv)
-    raw_lat = match_latencies([(s, t) for s, t in raw_sent], recv("raw"))
+    raw_lat = match_latencies([(s, t) for s, t, _ in raw_sent], recv("raw"))
     raw_pcts = _pcts(raw_lat, 1e-3)
     first_lat = ours["first_in_tick"]["latency_us"]
     last_lat = ours["last_in_tick"]["latency_us"]
@@ -232,6 +234,7 @@ async def _bench(args: argparse.Namespace, tmp: Path) -> dict:
         "setpoints_out_hz_per_vehicle": round(sent / wall / (n + 2), 2),
         "position_in_hz_per_vehicle": round(positions[0] / wall / n, 2),
         "tick_lateness_ms": late_ms,
+        "raw_timer_lateness_ms": _pcts([late for _, _, late in raw_sent], 1e3),
         "ours": ours,
         "tick_start_to_receive_last_us": _pcts(tick_to_recv, 1e-3),
         "raw_pymavlink": {"latency_us": raw_pcts, "lost": len(raw_sent) - len(raw_lat)},

@@ -9,7 +9,8 @@ so both paths end in the same receiver code. On SIGTERM it writes
 
 ``raw``: the peer: pymavlink's own ``mavutil`` ``udpout`` connection sending
 SET_POSITION_TARGET_LOCAL_NED at ``rate`` Hz on absolute deadlines, stamping
-``time.monotonic_ns()`` immediately before each ``..._send``; writes ``[[seq, t_ns], ...]``.
+``time.monotonic_ns()`` immediately before each ``..._send``; writes
+``[[seq, t_ns, lateness_s], ...]`` (lateness: wake-up time − deadline, as the stream's ticks).
 
 Both loops are bounded by ``--seconds``. ``CLOCK_MONOTONIC`` is system-wide on Linux, so stamps
 from different processes compare directly.
@@ -107,10 +108,11 @@ def raw_sender(args: argparse.Namespace) -> None:
         time.sleep(max(0.0, deadline - time.monotonic()))
         seq = conn.mav.seq
         t_ns = time.monotonic_ns()
+        late_s = t_ns * 1e-9 - deadline  # the same measure as the stream's tick lateness
         conn.mav.set_position_target_local_ned_send(
             int((time.monotonic() - start) * 1000), 1, 1, mavlink.MAV_FRAME_LOCAL_NED, mask,
             1.0, 2.0, -3.0, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0, 0.0, 0.0)
-        sent.append([seq, t_ns])
+        sent.append([seq, t_ns, late_s])
         deadline += period
     Path(args.out).write_text(json.dumps(sent), encoding="utf-8")
     conn.close()

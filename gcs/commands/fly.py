@@ -26,7 +26,14 @@ import numpy as np
 from gcs.clock import SharedClock
 from gcs.config import LinkScheme, Scenario, load_scenario
 from gcs.errors import UserError
-from gcs.link import CommandError, FrameMode, GroundLink, LinkConfig, WaitTimeout
+from gcs.link import (
+    CommandError,
+    FrameMode,
+    GroundLink,
+    LinkConfig,
+    NetworkConfig,
+    WaitTimeout,
+)
 from gcs.link.preflight import FailsafePolicy, PolicyAction, run_preflight
 from gcs.link.samples import GeodeticPosition
 from gcs.link.transport import Scheme, parse_url
@@ -107,6 +114,9 @@ def sim_launch(scenario: Scenario, args: argparse.Namespace) -> FleetLaunch:
     if instances != list(range(first, first + fleet.count)):
         raise UserError(f"{scenario.path}: simulated instances must be consecutive, got "
                         f"{instances}")
+    if list(fleet.sysids) != [i + 1 for i in instances]:
+        raise UserError(f"{scenario.path}: fleet.sysids {list(fleet.sysids)}: simulated "
+                        "vehicles have sysid = instance + 1 (drop fleet.sysids, or --no-sim)")
     shared = None
     if fleet.scheme is LinkScheme.SHARED:
         spec = parse_url(fleet.urls[0])
@@ -127,6 +137,7 @@ def link_config(scenario: Scenario, args: argparse.Namespace) -> LinkConfig:
                                    else scenario.fleet.autopilot.value)
     own = args.own_origin and not args.no_sim
     return LinkConfig(connections=connections(scenario, args.connect), geofence=fence,
+                      network=NetworkConfig(gcs_sysid=scenario.fleet.gcs_sysid),
                       autopilot=autopilot, tlog_path=args.tlog,
                       frame_mode=FrameMode.FROM_HOME if own else FrameMode.SHARED,
                       fleet_origin=SIM_ORIGIN if own else None)
@@ -140,7 +151,8 @@ def _policy(args: argparse.Namespace) -> FailsafePolicy:
 async def _fly(scenario: Scenario, args: argparse.Namespace, clock: SharedClock) -> dict:
     t0 = time.monotonic()
     summary: dict = {"scenario": scenario.name, "vehicles": scenario.fleet.count,
-                     "speedup": clock.speedup, "status": "failed"}
+                     "speedup": clock.speedup, "status": "failed",
+                     "links": list(connections(scenario, args.connect))}
     for url in connections(scenario, args.connect):
         if parse_url(url).scheme is Scheme.SERIAL and not args.no_sim:
             raise UserError(f"{url}: a serial link needs --no-sim")

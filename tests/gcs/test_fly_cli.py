@@ -71,6 +71,7 @@ def test_fly_hello4_end_to_end_in_real_time(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     summary = json.loads(done.stdout.strip().splitlines()[-1])
     assert summary["status"] == "ok"
+    assert len(summary["links"]) == 4  # per-vehicle ports
     assert summary["landed"] is True
     assert [p["kind"] for p in summary["phases"]] == ["takeoff", "formation", "waypoints", "land"]
     assert summary["min_separation_ratio"] >= 1.0  # flown, not only planned
@@ -110,7 +111,10 @@ def _wait_for_line(proc: subprocess.Popen, pattern: str, timeout_s: float, seen:
 
 
 def test_first_ctrl_c_holds_the_fleet_second_lands_it_on_separate_spots(tmp_path):
-    path = scenario_copy(tmp_path, 68)
+    # This run also uses the shared scheme: all four vehicles on one ground-station port.
+    path = scenario_copy(tmp_path, 68, **{
+        'scheme = "per_vehicle"   # instance i on udpin:127.0.0.1:14540+i':
+        'scheme = "shared"\nshared_url = "udpin:127.0.0.1:24968"'})
     tlog = tmp_path / "ctrlc.tlog"
     proc = subprocess.Popen([GCS, "fly", str(path), "--tlog", str(tlog), "--speedup", "2", "-v"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -131,6 +135,7 @@ def test_first_ctrl_c_holds_the_fleet_second_lands_it_on_separate_spots(tmp_path
     assert proc.returncode == 130, "".join(seen) + err
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["status"] == "interrupted"
+    assert summary["links"] == ["udpin:127.0.0.1:24968"]  # one port for all four
     assert summary["min_separation_ratio"] >= 1.0
     assert [p["kind"] for p in summary["phases"]] == ["takeoff"]  # the arch was never reached
     assert pid_gone(summary["sim_pid"])
