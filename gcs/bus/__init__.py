@@ -1,0 +1,25 @@
+"""The swarm bus: vehicle states, trajectories, obstacle states and worker liveliness shared
+between the ground station's processes (and machines) over Zenoh — see docs/bus.md.
+
+``MemoryBus`` is the in-process stand-in for unit tests; ``ZenohBus`` (imported from
+:mod:`gcs.bus.zenoh_bus`) is the real one.
+"""
+
+from gcs.bus.base import (
+    BusClosedError,
+    BusError,
+    BusStats,
+    NotSubscribedError,
+    Subscription,
+    SwarmBus,
+)
+from gcs.bus.config import BusConfig, BusConfigError, BusMode
+from gcs.bus.keys import InvalidKeyError, SwarmKeys, Topic
+from gcs.bus.memory_bus import MemoryBus, MemoryNetwork
+from gcs.bus.wire import VehicleTrajectory, WireError
+
+__all__ = [
+    "BusClosedError", "BusConfig", "BusConfigError", "BusError", "BusMode", "BusStats",
+    "InvalidKeyError", "MemoryBus", "MemoryNetwork", "NotSubscribedError", "Subscription",
+    "SwarmBus", "SwarmKeys", "Topic", "VehicleTrajectory", "WireError",
+]

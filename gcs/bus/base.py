@@ -1,0 +1,394 @@
+"""The swarm bus: what planning workers, the link and monitors share, whatever carries it.
+
+:class:`SwarmBus` holds all behaviour — encoding, key/payload checks, latest-value caches,
+liveliness bookkeeping, callback isolation — on top of five transport primitives that
+:class:`~gcs.bus.memory_bus.MemoryBus` and :class:`~gcs.bus.zenoh_bus.ZenohBus` implement.
+
+Semantics (both implementations):
+
+- Publications go to every subscription of the fleet whose key matches, the publisher's own
+  bus included. Every payload is encoded with :mod:`gcs.bus.wire`, so receivers get copies
+  and a value the wire refuses (NaN, bad shape) fails at ``publish_*`` with ``WireError``.
+- A received sample that does not decode, or whose key names another vehicle/obstacle than
+  its payload, is *rejected*: counted in :meth:`stats`, logged, never raised into the
+  transport's thread. An exception raised by a user callback is counted and logged likewise.
+- Latest-value caches keep, per vehicle / obstacle, the newest sample by its time stamp
+  (states and obstacles by ``t_s``, trajectories by their start time); an older sample that
+  arrives late is still given to callbacks but does not replace the cached one (``stale``).
+  A cache fills while a ``subscribe_*`` of its topic is open on this bus and keeps its
+  values after that closes; ``latest_*`` before any such subscription is an error.
+
+Threading: callbacks run on the transport's receive thread (Zenoh: its network thread; memory
+bus: the publishing thread). Keep them short — store, signal, return — and do planning work
+on your own thread, reading :meth:`latest_states` and friends, which are thread-safe (one
+lock, held only to copy). :meth:`wait_for` blocks until a predicate over the caches holds.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import threading
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any, Self
+
+from gcs.bus import wire
+from gcs.bus.keys import InvalidKeyError, SwarmKeys, Topic
+from gcs.bus.wire import Kind, VehicleTrajectory, WireError
+from gcs.model.obstacle import ObstacleState
+from gcs.model.trajectory import Trajectory
+from gcs.model.vehicle import VehicleState
+
+log = logging.getLogger("gcs.bus")
+
+Closer = Callable[[], None]
+SampleHandler = Callable[[str, bytes], None]  # (key, payload)
+LivelinessHandler = Callable[[str, bool], None]  # (key, alive)
+
+_KIND = {Topic.VEHICLE_STATE: Kind.VEHICLE_STATE, Topic.TRAJECTORY: Kind.TRAJECTORY,
+         Topic.OBSTACLE_STATE: Kind.OBSTACLE_STATE}
+_SUBSCRIBE_CALL = {Topic.VEHICLE_STATE: "subscribe_states",
+                   Topic.TRAJECTORY: "subscribe_trajectories",
+                   Topic.OBSTACLE_STATE: "subscribe_obstacles"}
+_LOGGED_REJECTS = 20  # log the first rejects in full, then only count them
+
+
+class BusError(Exception):
+    """The bus cannot do what was asked (closed, not subscribed, transport failure)."""
+
+
+class BusClosedError(BusError):
+    pass
+
+
+class NotSubscribedError(BusError):
+    pass
+
+
+@dataclass(frozen=True)
+class BusStats:
+    """Counters since the bus opened (a snapshot)."""
+
+    published: int = 0
+    received: int = 0  # valid samples delivered
+    rejected: int = 0  # samples that did not decode or did not match their key
+    stale: int = 0  # valid samples older than the cached one (not cached)
+    callback_errors: int = 0  # exceptions raised by user callbacks
+    last_error: str = ""
+
+
+class Subscription:
+    """An open subscription or liveliness token; :meth:`close` it (idempotent) or use
+    ``with``. The bus closes whatever is still open when it closes."""
+
+    def __init__(self, closer: Closer, on_closed: Closer) -> None:
+        self._closer: Closer | None = closer
+        self._on_closed = on_closed
+        self._lock = threading.Lock()
+
+    @property
+    def closed(self) -> bool:
+        return self._closer is None
+
+    def close(self) -> None:
+        with self._lock:
+            closer, self._closer = self._closer, None
+        if closer is not None:
+            closer()
+            self._on_closed()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _ident_of(message: wire.Message) -> int | str:
+    return message.name if isinstance(message, ObstacleState) else message.vehicle_id
+
+
+def _time_of(message: wire.Message) -> float:
+    if isinstance(message, VehicleTrajectory):
+        return message.trajectory.t_start_s
+    return message.t_s
+
+
+class SwarmBus(ABC):
+    """Publish/subscribe of swarm state for one fleet, plus worker liveliness."""
+
+    def __init__(self, fleet: str) -> None:
+        self.keys = SwarmKeys(fleet)
+        self._cond = threading.Condition(threading.RLock())
+        self._caches: dict[Topic, dict[int | str, wire.Message]] = {t: {} for t in _KIND}
+        self._subscribed: dict[Topic, int] = dict.fromkeys(Topic, 0)
+        self._workers: set[str] = set()
+        self._own_workers: set[str] = set()
+        self._stats = BusStats()
+        self._open: dict[int, Subscription] = {}
+        self._ids = itertools.count()
+        self._closed = False
+
+    @property
+    def fleet(self) -> str:
+        return self.keys.fleet
+
+    # ------------------------------------------------------------------- transport primitives
+    @abstractmethod
+    def _put(self, key: str, payload: bytes, topic: Topic) -> None:
+        """Send ``payload`` on concrete ``key``."""
+
+    @abstractmethod
+    def _subscribe(self, expression: str, on_sample: SampleHandler) -> Closer:
+        """Call ``on_sample(key, payload)`` for every sample matching ``expression``."""
+
+    @abstractmethod
+    def _declare_token(self, key: str) -> Closer:
+        """Declare a liveliness token on ``key``, alive until the closer runs."""
+
+    @abstractmethod
+    def _subscribe_liveliness(self, expression: str, on_change: LivelinessHandler) -> Closer:
+        """Call ``on_change(key, alive)`` for tokens matching ``expression``, the ones that
+        already exist included."""
+
+    @abstractmethod
+    def _close_transport(self) -> None:
+        """Release the transport; called once, after every subscription has closed."""
+
+    # ---------------------------------------------------------------------------- publishing
+    def publish_state(self, state: VehicleState) -> None:
+        """Publish a vehicle's state on ``swarm/<fleet>/vehicle/<id>/state``."""
+        self._publish(self.keys.vehicle_state(state.vehicle_id), wire.encode_state(state),
+                      Topic.VEHICLE_STATE)
+
+    def publish_trajectory(self, vehicle_id: int, trajectory: Trajectory) -> None:
+        """Publish the trajectory planned for ``vehicle_id``."""
+        self._publish(self.keys.trajectory(vehicle_id),
+                      wire.encode_trajectory(vehicle_id, trajectory), Topic.TRAJECTORY)
+
+    def publish_obstacle(self, obstacle: ObstacleState) -> None:
+        """Publish a moving obstacle's state on ``swarm/<fleet>/obstacle/<name>/state``."""
+        self._publish(self.keys.obstacle_state(obstacle.name), wire.encode_obstacle(obstacle),
+                      Topic.OBSTACLE_STATE)
+
+    def _publish(self, key: str, payload: bytes, topic: Topic) -> None:
+        self._check_open()
+        self._put(key, payload, topic)
+        with self._cond:
+            self._stats = replace(self._stats, published=self._stats.published + 1)
+
+    # --------------------------------------------------------------------------- subscribing
+    def subscribe_states(self, callback: Callable[[VehicleState], Any] | None = None, *,
+                         vehicle_id: int | None = None) -> Subscription:
+        """Receive vehicle states (all, or one vehicle's) into :meth:`latest_states` and, if
+        given, ``callback(state)`` on the transport's thread."""
+        ident = None if vehicle_id is None else self.keys.vehicle_state(vehicle_id)
+        return self._subscribe_topic(Topic.VEHICLE_STATE, ident, callback)
+
+    def subscribe_trajectories(
+            self, callback: Callable[[VehicleTrajectory], Any] | None = None, *,
+            vehicle_id: int | None = None) -> Subscription:
+        """Receive trajectories into :meth:`latest_trajectories` and ``callback``."""
+        ident = None if vehicle_id is None else self.keys.trajectory(vehicle_id)
+        return self._subscribe_topic(Topic.TRAJECTORY, ident, callback)
+
+    def subscribe_obstacles(self, callback: Callable[[ObstacleState], Any] | None = None, *,
+                            name: str | None = None) -> Subscription:
+        """Receive obstacle states into :meth:`latest_obstacles` and ``callback``."""
+        ident = None if name is None else self.keys.obstacle_state(name)
+        return self._subscribe_topic(Topic.OBSTACLE_STATE, ident, callback)
+
+    def _subscribe_topic(self, topic: Topic, key: str | None,
+                         callback: Callable[[Any], Any] | None) -> Subscription:
+        self._check_open()
+        expression = key if key is not None else self.keys.all_of(topic)
+        with self._cond:
+            self._subscribed[topic] += 1
+        try:
+            closer = self._subscribe(
+                expression, lambda k, p: self._on_sample(topic, k, p, callback))
+        except BaseException:
+            with self._cond:
+                self._subscribed[topic] -= 1
+            raise
+        return self._track(closer)
+
+    def _on_sample(self, topic: Topic, key: str, payload: bytes,
+                   callback: Callable[[Any], Any] | None) -> None:
+        """Runs on the transport's thread: must never raise."""
+        try:
+            parsed = self.keys.parse(key)
+            message = wire.decode(payload, expect=_KIND[topic])
+            ident = _ident_of(message)
+            expected = parsed.name if parsed.vehicle_id is None else parsed.vehicle_id
+            if ident != expected:
+                raise WireError(f"the payload is for {ident!r}, not {expected!r}")
+        except (WireError, InvalidKeyError) as exc:
+            self._count_reject(key, exc)
+            return
+        with self._cond:
+            cache = self._caches[topic]
+            held = cache.get(ident)
+            fresh = held is None or _time_of(message) >= _time_of(held)
+            if fresh:
+                cache[ident] = message
+            self._stats = replace(self._stats, received=self._stats.received + 1,
+                                  stale=self._stats.stale + (not fresh))
+            self._cond.notify_all()
+        if callback is not None:
+            self._run_callback(callback, (message,), key)
+
+    def _count_reject(self, key: str, exc: Exception) -> None:
+        text = f"rejected a sample on {key}: {exc}"
+        with self._cond:
+            self._stats = replace(self._stats, rejected=self._stats.rejected + 1,
+                                  last_error=text)
+            count = self._stats.rejected
+        if count <= _LOGGED_REJECTS:
+            log.warning("%s%s", text, " (further rejects only counted)"
+                        if count == _LOGGED_REJECTS else "")
+
+    def _run_callback(self, callback: Callable[..., Any], args: tuple[Any, ...], key: str) -> None:
+        try:
+            callback(*args)
+        except Exception as exc:  # a callback's bug must not kill the transport's thread
+            with self._cond:
+                self._stats = replace(self._stats, callback_errors=self._stats.callback_errors
+                                      + 1, last_error=f"callback on {key} raised {exc!r}")
+            log.exception("bus callback on %s raised", key)
+
+    # ------------------------------------------------------------------------ latest values
+    def latest_states(self, *, now_s: float | None = None,
+                      max_age_s: float | None = None) -> dict[int, VehicleState]:
+        """Newest state per vehicle id; with ``now_s`` and ``max_age_s``, only the states
+        stamped within ``max_age_s`` seconds before ``now_s`` (shared clock)."""
+        return self._latest(Topic.VEHICLE_STATE, now_s, max_age_s)
+
+    def latest_trajectories(self) -> dict[int, Trajectory]:
+        """Newest (by start time) trajectory per vehicle id."""
+        return {k: m.trajectory for k, m in self._latest(Topic.TRAJECTORY, None, None).items()}
+
+    def latest_obstacles(self, *, now_s: float | None = None,
+                         max_age_s: float | None = None) -> dict[str, ObstacleState]:
+        """Newest state per moving obstacle name (optionally only the fresh ones)."""
+        return self._latest(Topic.OBSTACLE_STATE, now_s, max_age_s)
+
+    def _latest(self, topic: Topic, now_s: float | None,
+                max_age_s: float | None) -> dict[Any, Any]:
+        if (now_s is None) != (max_age_s is None):
+            raise ValueError("give both now_s and max_age_s, or neither")
+        with self._cond:
+            if self._subscribed[topic] == 0:
+                raise NotSubscribedError(f"no {topic.value} subscription on this bus: call "
+                                         f"{_SUBSCRIBE_CALL[topic]}() first")
+            items = dict(self._caches[topic])
+        if now_s is None:
+            return items
+        return {k: m for k, m in items.items() if _time_of(m) >= now_s - max_age_s}
+
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Block until ``predicate()`` holds (re-checked after each received sample or
+        liveliness change) or ``timeout_s`` passes; returns the predicate's last value."""
+        with self._cond:
+            return bool(self._cond.wait_for(predicate, timeout=timeout_s))
+
+    # --------------------------------------------------------------------------- liveliness
+    def declare_worker(self, name: str) -> Subscription:
+        """Announce planning worker ``name`` until the returned token closes, the bus closes
+        or the process dies. Names must be unique in the fleet."""
+        self._check_open()
+        key = self.keys.worker_alive(name)
+        with self._cond:
+            if name in self._own_workers:
+                raise BusError(f"worker {name!r} is already declared on this bus")
+            self._own_workers.add(name)
+        try:
+            closer = self._declare_token(key)
+        except BaseException:
+            with self._cond:
+                self._own_workers.discard(name)
+            raise
+
+        def undeclare() -> None:
+            closer()
+            with self._cond:
+                self._own_workers.discard(name)
+
+        return self._track(undeclare)
+
+    def subscribe_workers(self, callback: Callable[[str, bool], Any] | None = None
+                          ) -> Subscription:
+        """Follow which workers are alive (:meth:`alive_workers`); ``callback(name, alive)``
+        on each change. Workers alive before the call are reported too."""
+        self._check_open()
+        with self._cond:
+            self._subscribed[Topic.WORKER_ALIVE] += 1
+        closer = self._subscribe_liveliness(
+            self.keys.all_of(Topic.WORKER_ALIVE),
+            lambda key, alive: self._on_liveliness(key, alive, callback))
+        return self._track(closer)
+
+    def _on_liveliness(self, key: str, alive: bool,
+                       callback: Callable[[str, bool], Any] | None) -> None:
+        try:
+            name = self.keys.parse(key).name
+        except InvalidKeyError as exc:
+            self._count_reject(key, exc)
+            return
+        assert name is not None
+        with self._cond:
+            changed = (name in self._workers) != alive
+            if alive:
+                self._workers.add(name)
+            else:
+                self._workers.discard(name)
+            self._cond.notify_all()
+        if changed and callback is not None:
+            self._run_callback(callback, (name, alive), key)
+
+    def alive_workers(self) -> frozenset[str]:
+        """Names of the workers whose tokens are alive (needs :meth:`subscribe_workers`)."""
+        with self._cond:
+            if self._subscribed[Topic.WORKER_ALIVE] == 0:
+                raise NotSubscribedError("no worker subscription on this bus: call "
+                                         "subscribe_workers() first")
+            return frozenset(self._workers)
+
+    # ------------------------------------------------------------------------------ lifecycle
+    def stats(self) -> BusStats:
+        with self._cond:
+            return self._stats
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BusClosedError(f"the bus of fleet {self.fleet!r} is closed")
+
+    def _track(self, closer: Closer) -> Subscription:
+        ident = next(self._ids)
+        sub = Subscription(closer, lambda: self._open.pop(ident, None))
+        with self._cond:
+            self._open[ident] = sub
+        return sub
+
+    def close(self) -> None:
+        """Undeclare every subscription and token, then release the transport (idempotent)."""
+        with self._cond:
+            if self._closed:
+                return
+            self._closed = True
+            still_open = list(self._open.values())
+        for sub in reversed(still_open):
+            sub.close()
+        self._close_transport()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,291 @@
+"""The swarm bus wire format: compact, versioned, little-endian binary (struct + numpy bytes).
+
+Every message starts with a 4-byte header ``b"SB"``, version (u8, :data:`VERSION`), kind (u8).
+All floats are IEEE-754 float64, local NED, SI units. Non-finite numbers are refused on
+encode and on decode: "unknown yaw" travels as a cleared flag bit, never as NaN.
+
+=============  ==========================================================================
+kind 1         VehicleState: ``<HBBd3d3dd B`` vehicle_id, flags (bit0 armed, bit1 yaw
+               known), landed code, t_s, pos_ned_m, vel_ned_m_s, yaw_rad (0 when unknown),
+               mode length, then the mode in UTF-8 (≤ 255 bytes). 73 + len(mode) bytes.
+kind 2         Trajectory for one vehicle: ``<HBH`` vehicle_id, flags (bit0 has yaw), n
+               samples (1..:data:`MAX_SAMPLES`), then n t_s, n×3 pos, n×3 vel, n×3 acc
+               [, n yaw_rad], row-major float64. 9 + 80·n (+ 8·n) bytes.
+kind 3         ObstacleState: ``<BB d3d3ddd`` flags (bit0 cylinder), name length, t_s,
+               pos_ned_m, vel_ned_m_s, radius_m, height_m (0 for a sphere), then the name
+               in UTF-8. 78 + len(name) bytes.
+=============  ==========================================================================
+
+Reserved flag bits must be zero. :func:`decode` never raises anything but :class:`WireError`
+(a ``ValueError``) on bad bytes, so a subscriber callback can reject a sample and go on.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from gcs.model.obstacle import ObstacleState
+from gcs.model.trajectory import Trajectory
+from gcs.model.vehicle import LandedState, VehicleState
+
+MAGIC = b"SB"
+VERSION = 1
+MAX_SAMPLES = 4096
+MAX_TEXT_BYTES = 255
+
+
+class Kind(IntEnum):
+    VEHICLE_STATE = 1
+    TRAJECTORY = 2
+    OBSTACLE_STATE = 3
+
+
+class WireError(ValueError):
+    """Bytes that are not a valid message, or a value that cannot be encoded."""
+
+
+@dataclass(frozen=True)
+class VehicleTrajectory:
+    """A trajectory addressed to one vehicle: what a planning worker publishes."""
+
+    vehicle_id: int
+    trajectory: Trajectory
+
+
+Message = VehicleState | VehicleTrajectory | ObstacleState
+
+_HEADER = struct.Struct("<2sBB")
+_STATE = struct.Struct("<HBBd3d3ddB")
+_TRAJ = struct.Struct("<HBH")
+_OBST = struct.Struct("<BBd3d3dd d")
+_F64 = np.dtype("<f8")
+
+# Explicit codes, independent of the enum's declaration order.
+_LANDED_CODE = {LandedState.UNKNOWN: 0, LandedState.ON_GROUND: 1, LandedState.IN_AIR: 2,
+                LandedState.TAKEOFF: 3, LandedState.LANDING: 4}
+_LANDED_OF_CODE = {v: k for k, v in _LANDED_CODE.items()}
+
+_ARMED, _YAW_KNOWN = 0x01, 0x02
+_HAS_YAW = 0x01
+_CYLINDER = 0x01
+
+
+# ----------------------------------------------------------------------------------- encode
+def _vec3(what: str, field: str, value: object) -> np.ndarray:
+    a = np.asarray(value, dtype=float)
+    if a.shape != (3,):
+        raise WireError(f"{what}: {field} must have shape (3,), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise WireError(f"{what}: {field} has a non-finite value {a.tolist()}")
+    return a
+
+
+def _finite(what: str, field: str, value: float) -> float:
+    v = float(value)
+    if not np.isfinite(v):
+        raise WireError(f"{what}: {field} is not finite ({v})")
+    return v
+
+
+def _text(what: str, field: str, text: str) -> bytes:
+    raw = text.encode("utf-8")
+    if len(raw) > MAX_TEXT_BYTES:
+        raise WireError(f"{what}: {field} is {len(raw)} bytes of UTF-8, at most "
+                        f"{MAX_TEXT_BYTES} fit")
+    return raw
+
+
+def _vehicle_id(what: str, vehicle_id: int) -> int:
+    if isinstance(vehicle_id, bool) or not isinstance(vehicle_id, int | np.integer) or not (
+            0 <= int(vehicle_id) <= 0xFFFF):
+        raise WireError(f"{what}: vehicle_id {vehicle_id!r} is not an int in 0..65535")
+    return int(vehicle_id)
+
+
+def encode_state(state: VehicleState) -> bytes:
+    """Bytes of one :class:`VehicleState`; :class:`WireError` for NaN/inf or bad shapes."""
+    what = f"vehicle state {state.vehicle_id!r}"
+    vid = _vehicle_id(what, state.vehicle_id)
+    pos = _vec3(what, "pos_ned_m", state.pos_ned_m)
+    vel = _vec3(what, "vel_ned_m_s", state.vel_ned_m_s)
+    t = _finite(what, "t_s", state.t_s)
+    yaw = float(state.yaw_rad)
+    flags = _ARMED if state.armed else 0
+    if np.isfinite(yaw):
+        flags |= _YAW_KNOWN
+    elif not np.isnan(yaw):
+        raise WireError(f"{what}: yaw_rad is infinite ({yaw}); NaN means unknown")
+    mode = _text(what, "mode", state.mode)
+    head = _HEADER.pack(MAGIC, VERSION, Kind.VEHICLE_STATE)
+    body = _STATE.pack(vid, flags, _LANDED_CODE[state.landed], t, *pos, *vel,
+                       yaw if flags & _YAW_KNOWN else 0.0, len(mode))
+    return head + body + mode
+
+
+def encode_trajectory(vehicle_id: int, trajectory: Trajectory) -> bytes:
+    """Bytes of a trajectory addressed to ``vehicle_id``."""
+    what = f"trajectory for vehicle {vehicle_id!r}"
+    vid = _vehicle_id(what, vehicle_id)
+    n = len(trajectory.t_s)
+    if n > MAX_SAMPLES:
+        raise WireError(f"{what}: {n} samples, at most {MAX_SAMPLES} fit")
+    columns = [trajectory.t_s, trajectory.pos_ned_m, trajectory.vel_ned_m_s,
+               trajectory.acc_ned_m_s2]
+    flags = 0
+    if trajectory.yaw_rad is not None:
+        flags |= _HAS_YAW
+        columns.append(trajectory.yaw_rad)
+    floats = np.concatenate([np.asarray(c, dtype=_F64).reshape(-1) for c in columns])
+    if not np.all(np.isfinite(floats)):
+        raise WireError(f"{what}: non-finite values (use yaw_rad=None to keep the current yaw)")
+    return _HEADER.pack(MAGIC, VERSION, Kind.TRAJECTORY) + _TRAJ.pack(vid, flags, n) + \
+        floats.tobytes()
+
+
+def encode_obstacle(obstacle: ObstacleState) -> bytes:
+    """Bytes of one :class:`ObstacleState`."""
+    what = f"obstacle state {obstacle.name!r}"
+    pos = _vec3(what, "pos_ned_m", obstacle.pos_ned_m)
+    vel = _vec3(what, "vel_ned_m_s", obstacle.vel_ned_m_s)
+    t = _finite(what, "t_s", obstacle.t_s)
+    radius = _finite(what, "radius_m", obstacle.radius_m)
+    height = 0.0 if obstacle.height_m is None else _finite(what, "height_m", obstacle.height_m)
+    name = _text(what, "name", obstacle.name)
+    flags = 0 if obstacle.height_m is None else _CYLINDER
+    head = _HEADER.pack(MAGIC, VERSION, Kind.OBSTACLE_STATE)
+    return head + _OBST.pack(flags, len(name), t, *pos, *vel, radius, height) + name
+
+
+def encode(message: Message) -> bytes:
+    """Bytes of any bus message."""
+    if isinstance(message, VehicleState):
+        return encode_state(message)
+    if isinstance(message, VehicleTrajectory):
+        return encode_trajectory(message.vehicle_id, message.trajectory)
+    if isinstance(message, ObstacleState):
+        return encode_obstacle(message)
+    raise WireError(f"cannot encode a {type(message).__name__}")
+
+
+# ----------------------------------------------------------------------------------- decode
+def _check_flags(what: str, flags: int, allowed: int) -> None:
+    if flags & ~allowed:
+        raise WireError(f"{what}: reserved flag bits set (flags=0x{flags:02x})")
+
+
+def _check_finite(what: str, field: str, values: tuple[float, ...] | np.ndarray) -> None:
+    if not np.all(np.isfinite(values)):
+        raise WireError(f"{what}: {field} has a non-finite value")
+
+
+def _decode_text(what: str, field: str, raw: bytes) -> str:
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise WireError(f"{what}: {field} is not UTF-8 ({exc.reason})") from None
+
+
+def _expect_length(what: str, payload: bytes, length: int) -> None:
+    if len(payload) != length:
+        raise WireError(f"{what}: {len(payload)} bytes, expected {length}")
+
+
+def _decode_state(payload: bytes) -> VehicleState:
+    what = "vehicle state"
+    base = _HEADER.size + _STATE.size
+    if len(payload) < base:
+        raise WireError(f"{what}: {len(payload)} bytes, at least {base} needed")
+    vid, flags, landed, t, *rest = _STATE.unpack_from(payload, _HEADER.size)
+    pos, vel, yaw, mode_len = rest[0:3], rest[3:6], rest[6], rest[7]
+    what = f"vehicle state {vid}"
+    _expect_length(what, payload, base + mode_len)
+    _check_flags(what, flags, _ARMED | _YAW_KNOWN)
+    if landed not in _LANDED_OF_CODE:
+        raise WireError(f"{what}: landed code {landed} is not one of {sorted(_LANDED_OF_CODE)}")
+    _check_finite(what, "t_s/pos_ned_m/vel_ned_m_s/yaw_rad", (t, *pos, *vel, yaw))
+    mode = _decode_text(what, "mode", payload[base:])
+    return VehicleState(vid, t, np.array(pos), np.array(vel),
+                        yaw if flags & _YAW_KNOWN else float("nan"),
+                        armed=bool(flags & _ARMED), mode=mode, landed=_LANDED_OF_CODE[landed])
+
+
+def _decode_trajectory(payload: bytes) -> VehicleTrajectory:
+    what = "trajectory"
+    base = _HEADER.size + _TRAJ.size
+    if len(payload) < base:
+        raise WireError(f"{what}: {len(payload)} bytes, at least {base} needed")
+    vid, flags, n = _TRAJ.unpack_from(payload, _HEADER.size)
+    what = f"trajectory for vehicle {vid}"
+    _check_flags(what, flags, _HAS_YAW)
+    if not 1 <= n <= MAX_SAMPLES:
+        raise WireError(f"{what}: sample count {n} is not in 1..{MAX_SAMPLES}")
+    columns = 11 if flags & _HAS_YAW else 10
+    _expect_length(what, payload, base + 8 * columns * n)
+    floats = np.frombuffer(payload, dtype=_F64, count=columns * n, offset=base)
+    _check_finite(what, "samples", floats)
+    t = floats[:n]
+    pos, vel, acc = (floats[n * (1 + 3 * k):n * (4 + 3 * k)].reshape(n, 3) for k in range(3))
+    yaw = floats[10 * n:] if flags & _HAS_YAW else None
+    try:
+        trajectory = Trajectory(t, pos, vel, acc, yaw)
+    except ValueError as exc:
+        raise WireError(f"{what}: {exc}") from None
+    return VehicleTrajectory(vid, trajectory)
+
+
+def _decode_obstacle(payload: bytes) -> ObstacleState:
+    what = "obstacle state"
+    base = _HEADER.size + _OBST.size
+    if len(payload) < base:
+        raise WireError(f"{what}: {len(payload)} bytes, at least {base} needed")
+    flags, name_len, t, *rest = _OBST.unpack_from(payload, _HEADER.size)
+    _expect_length(what, payload, base + name_len)
+    name = _decode_text(what, "name", payload[base:])
+    what = f"obstacle state {name!r}"
+    _check_flags(what, flags, _CYLINDER)
+    pos, vel, radius, height = rest[0:3], rest[3:6], rest[6], rest[7]
+    _check_finite(what, "t_s/pos_ned_m/vel_ned_m_s/radius_m/height_m", (t, *rest))
+    cylinder = bool(flags & _CYLINDER)
+    if cylinder and not height > 0:
+        raise WireError(f"{what}: cylinder height_m {height} must be > 0")
+    if not cylinder and height != 0.0:
+        raise WireError(f"{what}: sphere carries height_m {height}, expected 0")
+    try:
+        return ObstacleState(name, t, np.array(pos), np.array(vel), radius,
+                             height if cylinder else None)
+    except ValueError as exc:
+        raise WireError(f"{what}: {exc}") from None
+
+
+_DECODERS = {Kind.VEHICLE_STATE: _decode_state, Kind.TRAJECTORY: _decode_trajectory,
+             Kind.OBSTACLE_STATE: _decode_obstacle}
+
+
+def peek_kind(payload: bytes) -> Kind:
+    """The kind in a message header; :class:`WireError` for a bad magic/version/kind."""
+    if not isinstance(payload, bytes | bytearray | memoryview):
+        raise WireError(f"payload must be bytes, got {type(payload).__name__}")
+    if len(payload) < _HEADER.size:
+        raise WireError(f"message of {len(payload)} bytes is shorter than its header")
+    magic, version, kind = _HEADER.unpack_from(payload, 0)
+    if magic != MAGIC:
+        raise WireError(f"bad magic {bytes(magic)!r}, expected {MAGIC!r}")
+    if version != VERSION:
+        raise WireError(f"wire version {version} is not supported (this is version {VERSION})")
+    try:
+        return Kind(kind)
+    except ValueError:
+        raise WireError(f"unknown message kind {kind}") from None
+
+
+def decode(payload: bytes, expect: Kind | None = None) -> Message:
+    """The message in ``payload``; :class:`WireError` (only) for anything invalid, including
+    a kind other than ``expect``."""
+    kind = peek_kind(payload)
+    if expect is not None and kind is not expect:
+        raise WireError(f"expected a {expect.name.lower()} message, got {kind.name.lower()}")
+    return _DECODERS[kind](bytes(payload))
