@@ -81,14 +81,20 @@ def pull_corners(path_ned_m: np.ndarray, checker: ValidityChecker, sweeps: int =
             t = np.clip(np.einsum("ij,ij->i", v - a, ab)
                         / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0.0, 1.0)
             move = a + t[:, None] * ab - v
+            busy = np.linalg.norm(move, axis=1) > 1e-6  # vertices already on the chord rest
+            k, a, v, b, move = k[busy], a[busy], v[busy], b[busy], move[busy]
+            if len(k) == 0:
+                continue
             lo, hi = np.zeros(len(k)), np.ones(len(k))
-            for _ in range(steps):
-                mid = 0.5 * (lo + hi)
+            for step in range(steps + 1):
+                mid = np.ones(len(k)) if step == 0 else 0.5 * (lo + hi)  # the full move first
                 q = v + mid[:, None] * move
                 both = checker.segments_valid(np.vstack([a, q]), np.vstack([q, b]))
                 ok = both[:len(k)] & both[len(k):]
                 lo = np.where(ok, mid, lo)
                 hi = np.where(ok, hi, mid)
+                if np.all(lo == hi):
+                    break
             p[k] = v + lo[:, None] * move
         if before - path_length_m(p) < settle_m:
             break

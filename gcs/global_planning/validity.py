@@ -23,6 +23,7 @@ from gcs.global_planning.problem import PlannerStatus, PlanningProblem, PlanResu
 from gcs.model.geometry import Box, Cylinder, Sphere, as_points
 from gcs.model.world import World
 
+_CHUNK = 32  # points per spatial chunk in big batches
 _MAX_PIECES = 200_000  # bound on pieces alive at one bisection level (then: reject, conservative)
 
 
@@ -74,6 +75,8 @@ class ValidityChecker:
         out = np.full(len(p), np.inf)
         if not self._shapes or len(p) == 0:
             return out
+        if np.isfinite(cap) and len(p) >= 2 * _CHUNK and len(self._shapes) >= 4:
+            return self._distance_tiled(p, cap, out)
         if np.isfinite(cap):
             # Distance from the query batch's box to each primitive's box: a lower bound.
             qlo, qhi = p.min(axis=0), p.max(axis=0)
@@ -83,6 +86,26 @@ class ValidityChecker:
             near = np.arange(len(self._shapes))
         if len(near):
             self._packed.min_distance(p, near, out)
+        return out
+
+    def _distance_tiled(self, p: np.ndarray, cap: float, out: np.ndarray) -> np.ndarray:
+        """Like ``_distance`` for a big batch: points are sorted into spatially compact chunks
+        of ``_CHUNK`` and each chunk meets only the primitives whose box is within ``cap``."""
+        tile = np.floor((p - p.min(axis=0)) / max(cap, 1e-3)).astype(np.int64)
+        order = np.lexsort((tile[:, 2], tile[:, 1], tile[:, 0]))
+        ps = p[order]
+        starts = np.arange(0, len(ps), _CHUNK)
+        c_lo = np.minimum.reduceat(ps, starts, axis=0)
+        c_hi = np.maximum.reduceat(ps, starts, axis=0)
+        gap = np.maximum(np.maximum(self._lo[None] - c_hi[:, None], c_lo[:, None] - self._hi[None]),
+                         0.0)
+        chunk, prim = np.nonzero(np.linalg.norm(gap, axis=2) < cap)
+        sorted_out = np.full(len(ps), np.inf)
+        if len(chunk):
+            pts = np.minimum(starts[chunk][:, None] + np.arange(_CHUNK)[None], len(ps) - 1)
+            d = self._packed.pair_distance(ps[pts], prim)
+            np.minimum.at(sorted_out, pts.ravel(), d.ravel())
+        out[order] = sorted_out
         return out
 
     def nearest_obstacle(self, point_ned_m: np.ndarray) -> tuple[int, float]:
@@ -138,7 +161,9 @@ class ValidityChecker:
         if n == 0:
             return ok
         length = np.linalg.norm(b - a, axis=1)
-        cap = float(length.max()) + 1.0
+        # Margins are capped at the longest piece still being examined: a proof on a piece
+        # of length ℓ never needs end margins above ℓ, and capping keeps them lower bounds.
+        cap = float(length.max()) + 1e-6
         m_a = self.margin(a, cap)
         m_b = self.margin(b, cap)
         ok &= (m_a >= 0) & (m_b >= 0)
@@ -161,6 +186,7 @@ class ValidityChecker:
                 break
             tm = 0.5 * (t0 + t1)
             pm = a[seg] + tm[:, None] * (b[seg] - a[seg])
+            cap = float(((t1 - t0) * length[seg]).max()) + 1e-6
             mm = self.margin(pm, cap)
             hit = mm < 0.0
             ok[seg[hit]] = False
@@ -223,6 +249,18 @@ class _PackedShapes:
                 np.minimum(out[lo:lo + step], d, out=out[lo:lo + step])
         for i in which[self.kind[which] == 3]:  # a shape kind without a packed formula
             np.minimum(out, self.shapes[i].signed_distance(p), out=out)
+
+    def pair_distance(self, pts: np.ndarray, prim: np.ndarray) -> np.ndarray:
+        """(R, C) signed distances of point rows ``pts`` (R, C, 3) to primitives ``prim`` (R,)."""
+        out = np.empty(pts.shape[:2])
+        for k, fn in ((0, self._box), (1, self._cylinder), (2, self._sphere)):
+            rows = np.flatnonzero(self.kind[prim] == k)
+            if len(rows):
+                sel = prim[rows]
+                out[rows] = fn(pts[rows], self.a[sel][:, None], self.b[sel][:, None])
+        for r in np.flatnonzero(self.kind[prim] == 3):
+            out[r] = self.shapes[prim[r]].signed_distance(pts[r])
+        return out
 
     @staticmethod
     def _box(p, centre, half):

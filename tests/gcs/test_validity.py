@@ -145,3 +145,49 @@ def test_results_keep_status_and_path_invariants():
     assert not f.solved
     with pytest.raises(ValueError, match="non-solved"):
         PlanResult.failure(PlannerStatus.EXACT, "x", stats)
+
+
+def _crowded_world(seed: int) -> World:
+    rng = np.random.default_rng(seed)
+    shapes = []
+    for _ in range(30):
+        c = rng.uniform([-9, -9, -7], [9, 9, -1])
+        kind = rng.integers(3)
+        if kind == 0:
+            half = rng.uniform(0.1, 1.0, 3)
+            shapes.append(Box(c - half, c + half))
+        elif kind == 1:
+            shapes.append(Cylinder(c[:2], rng.uniform(0.1, 0.8), z_top_ned_m=c[2] - 1.0,
+                                   z_bottom_ned_m=c[2] + 1.0))
+        else:
+            shapes.append(Sphere(c, rng.uniform(0.1, 1.0)))
+    return World(WORLD.bounds, tuple(shapes))
+
+
+@pytest.mark.parametrize("cap", [0.05, 0.5, 3.0, 50.0])
+def test_capped_margin_of_big_batches_equals_brute_force(cap):
+    """Big batches take the spatially chunked path; the capped value must not change."""
+    world = _crowded_world(5)
+    chk = ValidityChecker(world, CLEAR)
+    rng = np.random.default_rng(1)
+    p = rng.uniform([-10, -10, -8], [10, 10, 0], size=(3000, 3))
+    d = np.min([o.signed_distance(p) for o in world.obstacles], axis=0) - CLEAR
+    expected = np.minimum(np.minimum(d, world.bounds.distance_inside(p)), cap)
+    np.testing.assert_allclose(chk.margin(p, cap), expected, rtol=0, atol=1e-12)
+
+
+def test_segments_in_a_crowded_world_agree_with_dense_sampling():
+    world = _crowded_world(8)
+    chk = ValidityChecker(world, CLEAR)
+    rng = np.random.default_rng(2)
+    a = rng.uniform([-9.5, -9.5, -7.5], [9.5, 9.5, -0.5], size=(120, 3))
+    b = a + rng.normal(0.0, 2.0, size=(120, 3))
+    b = np.clip(b, [-9.5, -9.5, -7.5], [9.5, 9.5, -0.5])
+    ok = chk.segments_valid(a, b)
+    for i in range(len(a)):
+        true_min = chk.segment_min_margin(a[i], b[i], spacing_m=1e-3)  # ≤ true, by ≤ 0.5 mm
+        if ok[i]:
+            assert true_min >= -5e-4
+        elif true_min >= 1e-3:
+            raise AssertionError(f"segment {i} has margin {true_min:.4f} m but was rejected")
+    assert 10 < ok.sum() < 110
