@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fly": ("gcs.commands.fly", "fly a waypoint scenario without planners (JSON summary)"),
     "monitor": ("gcs.commands.monitor", "live table of the vehicles on MAVLink links"),
     "plan-mission": ("gcs.commands.plan_mission", "plan + verify all vehicles' whole mission"),
+    "worker": ("gcs.commands.worker", "local-planning worker (MPC + APF) for some vehicles"),
 }
 
 # `gcs bench NAME` -> (module, one-line help). Benchmarks print JSON on stdout.

@@ -1,0 +1,64 @@
+"""Moving obstacles on the bus: the scenario's scripted paths, published on the shared clock.
+
+The moving obstacles of a scenario are *known* obstacles: every process can compute where they
+are from their waypoints, speed and mode (``MovingObstacle.position_at``). They are not
+physical — the simulated vehicles do not collide with them; a collision would show as a
+negative clearance in the flight report (``gcs.workers.report``), which the tests assert
+against. Workers learn them only from the bus, as they would from a tracker, and predict them
+at constant velocity over the MPC horizon.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+from gcs.clock import SharedClock
+from gcs.model.world import MovingObstacle
+from gcs.workers import messages as msg
+from gcs.workers.bus import Bus
+
+OBSTACLE_PERIOD_S = 0.1
+
+
+def observe(obstacle: MovingObstacle, t_s: float, offset_s: float = 0.0) -> msg.ObstacleState:
+    """``obstacle`` at shared time ``t_s`` (seconds), its scripted clock reading
+    ``t_s − offset_s``: position, velocity, size, stamped ``t_s``."""
+    tau = t_s - offset_s
+    return msg.ObstacleState(obstacle.name, t_s, obstacle.position_at(tau),
+                             obstacle.velocity_at(tau), obstacle.radius_m, obstacle.height_m)
+
+
+class ObstaclePublisher:
+    """Publishes every obstacle's state each ``period_s`` shared seconds (an asyncio task).
+
+    The obstacles' scripted clock is ``shared time − offset_s`` (the mission plan's clock: the
+    plan avoided them at plan times); the states carry shared-clock time stamps."""
+
+    def __init__(self, bus: Bus, fleet: str, obstacles: tuple[MovingObstacle, ...],
+                 clock: SharedClock, period_s: float = OBSTACLE_PERIOD_S) -> None:
+        self.bus, self.fleet, self.obstacles, self.clock = bus, fleet, obstacles, clock
+        self.period_s = period_s
+        self.offset_s = 0.0
+        self.published = 0
+        self._task: asyncio.Task | None = None
+
+    def publish_once(self) -> None:
+        t = self.clock.now_s()
+        for o in self.obstacles:
+            self.bus.publish(msg.obstacle_key(self.fleet, o.name),
+                             msg.encode_obstacle(observe(o, t, self.offset_s)))
+            self.published += 1
+
+    def start(self) -> None:
+        self._task = asyncio.get_running_loop().create_task(self._run())
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            await asyncio.gather(self._task, return_exceptions=True)
+            self._task = None
+
+    async def _run(self) -> None:
+        while True:
+            self.publish_once()
+            await asyncio.sleep(self.clock.wall_seconds(self.period_s))

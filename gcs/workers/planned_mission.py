@@ -1,0 +1,261 @@
+"""The planned mission: SIPP mission plan as the global reference, MPC + APF workers on top.
+
+``PlannedMission(link, scenario, sysids, operator).run()`` (the link already up, the vehicles
+discovered and through preflight):
+
+1. plans the whole mission (``plan_mission``; refuses to fly a plan that is not verified) and
+   opens the bus: a Zenoh router on a loopback port, the bridge (states out, trajectories in),
+   and ``workers`` ``gcs worker`` processes (contiguous groups of sysids);
+2. takes off with the autopilot (arm, takeoff, climb), switches to offboard and glides to the
+   plan's position at the end of its climb τ₀;
+3. starts the mission clock: plan time τ is shared time τ + offset. It publishes the mission
+   window and each vehicle's global reference (the plan, shifted) and starts the moving
+   obstacles on that clock — the plan avoided them at plan times, so their scripted time is
+   plan time; before the mission clock starts they are not published;
+4. flies: the bridge streams each vehicle's worker trajectory (fresh), else its global
+   reference; it waits out every formation / waypoint leg and its hold, and measures how far
+   each vehicle is from its target at the end of the hold;
+5. at the start of the landing descent (after the plan's approach to 2 m above distinct spots,
+   or straight below) hands the vehicles to the operator's landing (land, ground, disarm).
+
+``report`` holds the flown separation / clearance (``gcs.workers.report``) and worker stats.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import socket
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from gcs.config.types import PhaseKind, Scenario
+from gcs.errors import UserError
+from gcs.global_planning.multi.mission import MissionPlan, MissionStatus, plan_mission
+from gcs.model.trajectory import Trajectory
+from gcs.runtime.legs import StraightLinePlanner
+from gcs.runtime.operator import Operator
+from gcs.workers import messages as msg
+from gcs.workers.bridge import Bridge, Source
+from gcs.workers.bus import ZenohBus
+from gcs.workers.obstacles import ObstaclePublisher
+from gcs.workers.processes import WorkerPool, split_ids
+from gcs.workers.report import flight_report
+
+if TYPE_CHECKING:
+    from gcs.link.link import GroundLink
+
+log = logging.getLogger(__name__)
+
+CLIMB_TOL_M = 0.3
+ARRIVE_TOL_M = 0.3
+LEAD_S = 1.0  # shared seconds between publishing the window and the mission clock's τ₀
+REPUBLISH_S = 2.0  # window + references again (workers that joined late)
+SLACK_WALL_S = 15.0
+DEFAULT_WORKERS = 2
+DEFAULT_RATE_HZ = 10.0
+
+
+class PlannedMissionError(UserError):
+    """The mission plan cannot be flown (names the scenario and the reason)."""
+
+
+@dataclass
+class PlannedPhase:
+    kind: str
+    name: str | None
+    wall_s: float
+    max_error_m: float = math.nan  # worst distance to its target at the end of the hold
+
+
+@dataclass
+class PlannedResult:
+    phases: list[PlannedPhase] = field(default_factory=list)
+    landed: bool = False
+
+
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _handover_time(plan: MissionPlan, scenario: Scenario) -> float:
+    """Plan time at which the landing descent starts (the operator lands from there)."""
+    for leg in plan.legs:
+        if leg.kind == PhaseKind.LAND.value:
+            phase = scenario.mission.phases[leg.phase]
+            return leg.t_end_s if phase.targets_ned_m is not None else leg.t_start_s
+    return plan.trajectories[0].t_end_s
+
+
+class PlannedMission:
+    """Flies ``scenario``'s planned mission with ``sysids`` (sysids[k] = plan vehicle k)."""
+
+    def __init__(self, link: GroundLink, scenario: Scenario, sysids: list[int],
+                 operator: Operator | None = None, workers: int = DEFAULT_WORKERS,
+                 rate_hz: float = DEFAULT_RATE_HZ, plan: MissionPlan | None = None) -> None:
+        self.link, self.scenario, self.sysids = link, scenario, list(sysids)
+        self.operator = operator or Operator(link, sysids, scenario.separation)
+        self.n_workers, self.rate_hz = workers, rate_hz
+        self.plan = plan
+        self.result = PlannedResult()
+        self.report: dict = {}
+        self.offset_s = math.nan
+        p = scenario.planning
+        self.glide = StraightLinePlanner(p.vmax_m_s, p.amax_m_s2)
+
+    async def run(self) -> PlannedResult:
+        if self.plan is None:
+            t0 = time.monotonic()
+            self.plan = await asyncio.to_thread(plan_mission, self.scenario)
+            self.report["planning_wall_s"] = round(time.monotonic() - t0, 2)
+        if self.plan.status is not MissionStatus.VERIFIED:
+            raise PlannedMissionError(f"{self.scenario.path}: the mission plan is "
+                                      f"{self.plan.status.value}; not flying it")
+        endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+        bus = ZenohBus("router", listen=(endpoint,))
+        fleet = self.scenario.name
+        bridge = Bridge(self.link, bus, fleet, self.sysids)
+        obstacles = ObstaclePublisher(bus, fleet, self.scenario.world.moving, self.link.clock)
+        pool = WorkerPool(self.scenario.path, split_ids(self.sysids, self.n_workers), endpoint,
+                          self.rate_hz)
+        try:
+            bridge.start()
+            await asyncio.to_thread(pool.start)
+            self.report["worker_pids"] = pool.pids
+            await self._fly(bus, bridge, obstacles, pool)
+        finally:
+            await obstacles.stop()
+            await bridge.stop()
+            self.report["worker_stats"] = await asyncio.to_thread(pool.stop)
+            bus.close()
+            self._finish_report(bridge)
+        return self.result
+
+    # ------------------------------------------------------------ phases
+    async def _fly(self, bus: ZenohBus, bridge: Bridge, obstacles: ObstaclePublisher,
+                   pool: WorkerPool) -> None:
+        plan, sc, clock = self.plan, self.scenario, self.link.clock
+        takeoff = next((leg for leg in plan.legs if leg.kind == PhaseKind.TAKEOFF.value), None)
+        if takeoff is None:
+            raise PlannedMissionError(f"{sc.path}: the mission has no takeoff phase")
+        tau0 = takeoff.t_end_s
+        start = time.monotonic()
+        await self._takeoff(sc.mission.phases[takeoff.phase].height_m,
+                            {s: plan.trajectories[k].sample(tau0).pos_ned_m
+                             for k, s in enumerate(self.sysids)})
+        self.result.phases.append(PlannedPhase("takeoff", None, time.monotonic() - start))
+        # The mission clock.
+        self.offset_s = clock.now_s() + LEAD_S - tau0
+        tau_end = _handover_time(plan, sc)
+        window = msg.MissionWindow(self.offset_s, tau0 + self.offset_s,
+                                   tau_end + self.offset_s, clock.speedup)
+        refs = {s: _shifted(plan.trajectories[k], self.offset_s)
+                for k, s in enumerate(self.sysids)}
+        self._publish_plan(bus, window, refs)
+        obstacles.offset_s = self.offset_s
+        obstacles.start()
+        bridge.guide(refs)
+        republish = asyncio.get_running_loop().create_task(self._republish(bus, window, refs))
+        try:
+            for leg in plan.legs:
+                if leg.kind not in (PhaseKind.FORMATION.value, PhaseKind.WAYPOINTS.value):
+                    continue
+                phase = sc.mission.phases[leg.phase]
+                start = time.monotonic()
+                await self._until(leg.t_end_s + phase.hold_s - 0.2)
+                error = self._error_at(leg.t_end_s)
+                self.result.phases.append(PlannedPhase(leg.kind, leg.target,
+                                                       time.monotonic() - start, error))
+            start = time.monotonic()
+            await self._until(tau_end)
+        finally:
+            republish.cancel()
+        bridge.release()
+        land = next((p for p in sc.mission.phases if p.kind is PhaseKind.LAND), None)
+        if land is not None:
+            if land.targets_ned_m is not None:
+                # The plan assigned the spots (Hungarian): land each on the one it flew above.
+                self.operator.landing_ne_m = {s: refs[s].sample(window.end_s).pos_ned_m[:2]
+                                              for s in self.sysids}
+            (await self.operator.land_all(timeout_s=clock.wall_seconds(30.0)
+                                          + SLACK_WALL_S)).raise_first()
+            self.result.landed = True
+            self.result.phases.append(PlannedPhase("land", None, time.monotonic() - start))
+
+    async def _takeoff(self, height_m: float, climb_to: dict[int, np.ndarray]) -> None:
+        fleet, clock = self.link.fleet(self.sysids), self.link.clock
+        (await fleet.arm()).raise_first()
+        (await fleet.takeoff(height_m)).raise_first()
+        (await fleet.wait_for(
+            lambda s: s.pos_ned_m[2] < -(height_m - CLIMB_TOL_M) and abs(s.vel_ned_m_s[2]) < 0.3,
+            clock.wall_seconds(height_m) + SLACK_WALL_S, "climbed to the takeoff height")
+         ).raise_first()
+        now = clock.now_s()
+        here = {s: self.link.telemetry.snapshot(s).pos_ned_m for s in self.sysids}
+        for s in self.sysids:
+            self.link.vehicle(s).set_reference(Trajectory.hold(now, here[s], 5.0))
+        (await fleet.start_offboard()).raise_first()
+        refs = self.glide.plan(clock.now_s(), here, climb_to)
+        for s, ref in refs.items():
+            self.link.vehicle(s).set_reference(ref)
+        wall = clock.wall_seconds(self.glide.duration_s(here, climb_to)) + SLACK_WALL_S
+        (await fleet.wait_for(lambda s: np.linalg.norm(s.pos_ned_m - climb_to[s.sysid])
+                              < ARRIVE_TOL_M, wall, "at the plan's start")).raise_first()
+
+    def _publish_plan(self, bus: ZenohBus, window: msg.MissionWindow,
+                      refs: dict[int, Trajectory]) -> None:
+        fleet = self.scenario.name
+        bus.publish(msg.mission_key(fleet), msg.encode_window(window))
+        for s, ref in refs.items():
+            bus.publish(msg.reference_key(fleet, s), msg.encode_trajectory(s, ref))
+
+    async def _republish(self, bus: ZenohBus, window: msg.MissionWindow,
+                         refs: dict[int, Trajectory]) -> None:
+        while True:
+            await asyncio.sleep(self.link.clock.wall_seconds(REPUBLISH_S))
+            self._publish_plan(bus, window, refs)
+
+    async def _until(self, tau_s: float) -> None:
+        """Sleep until plan time ``tau_s`` on the mission clock."""
+        clock = self.link.clock
+        delay = clock.monotonic_at(tau_s + self.offset_s) - time.monotonic()
+        if delay > 0:
+            await asyncio.sleep(delay)
+
+    def _error_at(self, tau_s: float) -> float:
+        """Worst distance [m] of a vehicle from its plan position at ``tau_s`` (its target)."""
+        worst = 0.0
+        for k, s in enumerate(self.sysids):
+            target = self.plan.trajectories[k].sample(tau_s).pos_ned_m
+            snap = self.link.telemetry.snapshot(s)
+            worst = max(worst, float(np.linalg.norm(snap.pos_ned_m - target)))
+        return worst
+
+    def _finish_report(self, bridge: Bridge) -> None:
+        t, pos = bridge.record.arrays()
+        moving_from = self.offset_s if math.isfinite(self.offset_s) else math.inf
+        self.report["flight"] = flight_report(t, pos, self.scenario.separation,
+                                              self.scenario.world, self.offset_s, moving_from)
+        samples = {Source.LOCAL: 0, Source.GLOBAL: 0}
+        for guided in bridge.history:
+            for k, v in guided.samples.items():
+                samples[k] += v
+        total = max(1, sum(samples.values()))
+        self.report["setpoints_from_workers"] = round(samples[Source.LOCAL] / total, 4)
+        self.report["trajectories_received"] = bridge.received
+        if self.plan is not None and self.plan.verification is not None:
+            v = self.plan.verification.summary()
+            self.report["plan"] = {k: v[k] for k in ("min_separation_ratio",
+                                                     "min_static_clearance_m",
+                                                     "min_moving_clearance_m")}
+
+
+def _shifted(traj: Trajectory, offset_s: float) -> Trajectory:
+    return Trajectory(traj.t_s + offset_s, traj.pos_ned_m, traj.vel_ned_m_s, traj.acc_ned_m_s2,
+                      traj.yaw_rad)

@@ -1,0 +1,128 @@
+"""Worker processes: ``gcs worker`` subprocesses (never forked: Zenoh), each stopped by PID.
+
+:class:`WorkerPool` splits the fleet's sysids into ``count`` contiguous groups, starts one
+``gcs worker`` per group in its own session, waits for each one's ``ready`` line, and on
+:meth:`stop` sends SIGTERM to each PID it started (SIGKILL to that process's own group after a
+grace period) and collects each one's ``stopped`` statistics line.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import selectors
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gcs.errors import UserError
+
+READY_TIMEOUT_S = 30.0
+STOP_GRACE_S = 5.0
+
+
+class WorkerStartError(UserError):
+    """A worker process did not come up (its last error line is in the message)."""
+
+
+def split_ids(sysids: list[int], count: int) -> list[list[int]]:
+    """``count`` contiguous, non-empty groups of nearly equal size (fewer if too few ids)."""
+    groups = np.array_split(np.asarray(sorted(sysids), int), max(1, min(count, len(sysids))))
+    return [g.tolist() for g in groups if len(g)]
+
+
+@dataclass
+class WorkerProcess:
+    vehicles: list[int]
+    proc: subprocess.Popen
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+
+@dataclass
+class WorkerPool:
+    scenario_path: Path
+    groups: list[list[int]]
+    endpoint: str
+    rate_hz: float
+    workers: list[WorkerProcess] = field(default_factory=list)
+
+    def command(self, vehicles: list[int]) -> list[str]:
+        exe = Path(sys.executable).with_name("gcs")
+        return [str(exe), "worker", str(self.scenario_path),
+                "--vehicles", ",".join(str(v) for v in vehicles),
+                "--connect", self.endpoint, "--rate", repr(self.rate_hz)]
+
+    def start(self, timeout_s: float = READY_TIMEOUT_S) -> WorkerPool:
+        try:
+            for vehicles in self.groups:
+                proc = subprocess.Popen(self.command(vehicles), stdout=subprocess.PIPE,
+                                        stderr=subprocess.PIPE, start_new_session=True)
+                self.workers.append(WorkerProcess(vehicles, proc))
+            deadline = time.monotonic() + timeout_s
+            for w in self.workers:
+                line = _read_line(w.proc, deadline)
+                if json.loads(line or b"{}").get("event") != "ready":
+                    err = w.proc.stderr.read().decode(errors="replace").strip() if \
+                        w.proc.poll() is not None and w.proc.stderr else ""
+                    last = err.splitlines()[-1] if err else f"no ready line within {timeout_s} s"
+                    raise WorkerStartError(f"gcs worker for vehicles {w.vehicles}: {last}")
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    @property
+    def pids(self) -> list[int]:
+        return [w.pid for w in self.workers]
+
+    def alive(self) -> list[bool]:
+        return [w.proc.poll() is None for w in self.workers]
+
+    def stop(self, grace_s: float = STOP_GRACE_S) -> list[dict]:
+        """SIGTERM every worker we started (by PID), then SIGKILL stragglers' own groups."""
+        for w in self.workers:
+            if w.proc.poll() is None:
+                w.proc.send_signal(signal.SIGTERM)
+        for w in self.workers:
+            try:
+                out, _ = w.proc.communicate(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(w.proc.pid, signal.SIGKILL)  # the session we created for it
+                out, _ = w.proc.communicate(timeout=5.0)
+            for line in (out or b"").splitlines():
+                with contextlib.suppress(ValueError):
+                    info = json.loads(line)
+                    if info.get("event") == "stopped":
+                        w.stats = info
+        return [w.stats for w in self.workers]
+
+
+def _read_line(proc: subprocess.Popen, deadline: float) -> bytes:
+    """One line of ``proc``'s stdout by ``deadline`` (b"" on timeout or exit)."""
+    assert proc.stdout is not None
+    fd = proc.stdout.fileno()
+    pending = b""
+    with selectors.DefaultSelector() as sel:
+        sel.register(fd, selectors.EVENT_READ)
+        while b"\n" not in pending:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return b""
+            if not sel.select(min(left, 0.5)):
+                continue
+            chunk = os.read(fd, 4096)
+            if not chunk:  # the process closed its stdout (exited)
+                return pending
+            pending += chunk
+    return pending.split(b"\n", 1)[0]
