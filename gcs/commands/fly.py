@@ -34,7 +34,13 @@ from gcs.link import (
     NetworkConfig,
     WaitTimeout,
 )
-from gcs.link.preflight import FailsafePolicy, PolicyAction, run_preflight
+from gcs.link.preflight import (
+    FailsafePolicy,
+    PolicyAction,
+    RateBudget,
+    budgets_for,
+    run_preflight,
+)
 from gcs.link.samples import GeodeticPosition
 from gcs.link.transport import Scheme, parse_url
 from gcs.model.world import Bounds
@@ -46,6 +52,7 @@ log = logging.getLogger("gcs.fly")
 
 SIM_ORIGIN = GeodeticPosition(47.397742, 8.545594, 488.0)  # sim-vehicle's default --origin
 DISCOVERY_TIMEOUT_S = 20.0
+SETPOINT_RATE_HZ = 20.0  # wanted; a serial budget may lower it (never below 2 Hz)
 # Simulated vehicles per process by default. Batched vehicles share one clock step, so when
 # the machine is overloaded they all stall together and in-step legs keep their geometry;
 # one process each, they stalled apart (hello4 on a loaded 2-core box: min ratio 0.76 vs 1.09).
@@ -129,7 +136,8 @@ def sim_launch(scenario: Scenario, args: argparse.Namespace) -> FleetLaunch:
     return FleetLaunch(fleet.count, first, fleet.spawn_ned_m, per, shared, args.own_origin)
 
 
-def link_config(scenario: Scenario, args: argparse.Namespace) -> LinkConfig:
+def link_config(scenario: Scenario, args: argparse.Namespace,
+                budgets: dict[str, RateBudget]) -> LinkConfig:
     bounds = scenario.world.bounds  # the fence: the world, the ground slightly below 0
     fence = Bounds(bounds.min_ned_m, np.maximum(bounds.max_ned_m,
                                                 [-math.inf, -math.inf, FENCE_MARGIN_M]))
@@ -137,10 +145,23 @@ def link_config(scenario: Scenario, args: argparse.Namespace) -> LinkConfig:
                                    else scenario.fleet.autopilot.value)
     own = args.own_origin and not args.no_sim
     return LinkConfig(connections=connections(scenario, args.connect), geofence=fence,
+                      stream_rate_hz=min(b.setpoint_hz for b in budgets.values()),
                       network=NetworkConfig(gcs_sysid=scenario.fleet.gcs_sysid),
                       autopilot=autopilot, tlog_path=args.tlog,
                       frame_mode=FrameMode.FROM_HOME if own else FrameMode.SHARED,
                       fleet_origin=SIM_ORIGIN if own else None)
+
+
+def rate_budgets(scenario: Scenario, args: argparse.Namespace) -> dict[str, RateBudget]:
+    """Budgets per link before connecting (a serial radio may need a lower setpoint rate)."""
+    if args.connect:  # which vehicle is on which link is not known yet: spread them evenly
+        links = list(dict.fromkeys(args.connect))
+        share = math.ceil(scenario.fleet.count / len(links))
+        counts = dict.fromkeys(links, share)
+    else:
+        urls = list(scenario.fleet.urls)
+        counts = {url: urls.count(url) for url in dict.fromkeys(urls)}
+    return budgets_for(counts, SETPOINT_RATE_HZ)
 
 
 def _policy(args: argparse.Namespace) -> FailsafePolicy:
@@ -156,7 +177,8 @@ async def _fly(scenario: Scenario, args: argparse.Namespace, clock: SharedClock)
     for url in connections(scenario, args.connect):
         if parse_url(url).scheme is Scheme.SERIAL and not args.no_sim:
             raise UserError(f"{url}: a serial link needs --no-sim")
-    link = GroundLink(link_config(scenario, args), clock)
+    budgets = rate_budgets(scenario, args)
+    link = GroundLink(link_config(scenario, args, budgets), clock)
     supervisor = None if args.no_sim else SimSupervisor(sim_launch(scenario, args), clock)
     separation = _SeparationWatch(link, list(scenario.fleet.sysids), scenario)
     try:
@@ -166,7 +188,7 @@ async def _fly(scenario: Scenario, args: argparse.Namespace, clock: SharedClock)
             summary["sim_pid"] = supervisor.pid
         sysids = await link.wait_for_vehicles(sysids=list(scenario.fleet.sysids),
                                               timeout_s=DISCOVERY_TIMEOUT_S)
-        report = await run_preflight(link, sysids, _policy(args))
+        report = await run_preflight(link, sysids, _policy(args), budgets=budgets)
         summary["preflight"] = report.lines()
         separation.start()
         status, mission = await _run_with_operator(link, scenario, sysids)

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING
 from gcs.errors import UserError
 from gcs.link.commands import CommandError
 from gcs.link.mavlink_env import mavlink
+from gcs.link.transport import parse_url
 
 if TYPE_CHECKING:
     from gcs.link.link import GroundLink
@@ -186,7 +187,7 @@ class FailsafePolicy:
     link_loss_max_s: float = 10.0
     px4_offboard_loss_actions: tuple[int, ...] = (5, 4)  # first = the one to set
     px4_link_loss_actions: tuple[int, ...] = (1, 3)
-    ardupilot_gcs_actions: tuple[int, ...] = (5,)
+    ardupilot_gcs_actions: tuple[int, ...] = (5, 7)  # Land; Brake or Land
 
     def rules(self, autopilot: str) -> tuple[ParamRule, ...]:
         """The rules for ``autopilot`` ("px4" or "ardupilot")."""
@@ -282,27 +283,32 @@ class PreflightReport:
 
 
 # ------------------------------------------------------------------ on the link
+def budgets_for(vehicles_per_link: dict[str, int], setpoint_hz: float,
+                needs: tuple[StreamNeed, ...] = DEFAULT_NEEDS) -> dict[str, RateBudget]:
+    """One budget per link URL (serial links by the baud in the URL), before connecting: the
+    caller can start the stream at the lowest setpoint rate the budgets allow."""
+    return {url: budget_rates(needs, setpoint_hz, n, parse_url(url).baud or None)
+            for url, n in vehicles_per_link.items()}
+
+
 def plan_budgets(link: GroundLink, sysids: list[int],
                  needs: tuple[StreamNeed, ...] = DEFAULT_NEEDS) -> dict[str, RateBudget]:
-    """One budget per link the vehicles speak on (serial links by their baud)."""
-    by_link: dict[str, list[int]] = {}
-    bauds: dict[str, int | None] = {}
+    """One budget per link the vehicles speak on, at the link's stream rate."""
+    counts: dict[str, int] = {}
     for sysid in sysids:
         route = link.network.route(sysid)
-        if route is None:
-            continue
-        spec = route.transport.spec
-        by_link.setdefault(spec.url, []).append(sysid)
-        bauds[spec.url] = spec.baud or None
-    rate = link.stream.rate_hz
-    return {url: budget_rates(needs, rate, len(ids), bauds[url]) for url, ids in by_link.items()}
+        if route is not None:
+            counts[route.transport.spec.url] = counts.get(route.transport.spec.url, 0) + 1
+    return budgets_for(counts, link.stream.rate_hz, needs)
 
 
 async def run_preflight(link: GroundLink, sysids: list[int], policy: FailsafePolicy,
-                        needs: tuple[StreamNeed, ...] = DEFAULT_NEEDS) -> PreflightReport:
-    """Rates, then failsafes, on every vehicle concurrently. Raises :class:`PreflightRefused`
+                        needs: tuple[StreamNeed, ...] = DEFAULT_NEEDS,
+                        budgets: dict[str, RateBudget] | None = None) -> PreflightReport:
+    """Rates, then failsafes, on every vehicle concurrently. ``budgets`` (from
+    :func:`budgets_for`) default to :func:`plan_budgets`. Raises :class:`PreflightRefused`
     (action REFUSE) or :class:`BudgetError`; otherwise returns the report."""
-    report = PreflightReport(budgets=plan_budgets(link, sysids, needs))
+    report = PreflightReport(budgets=budgets or plan_budgets(link, sysids, needs))
     url_of = {s: r.transport.spec.url for s in sysids if (r := link.network.route(s))}
     for url, budget in report.budgets.items():
         if budget.setpoint_hz < link.stream.rate_hz:

@@ -156,6 +156,8 @@ def test_first_ctrl_c_holds_the_fleet_second_lands_it_on_separate_spots(tmp_path
     (["fly", "{scenario}", "--speedup", "-1"], r"--speedup -1.0: must be a positive number"),
     (["fly", "{scenario}", "--connect", "/dev/ttyUSB9:57600"], r"serial link needs --no-sim"),
     (["monitor", "--instances", "5-2"], r"--instances '5-2'"),
+    (["fly", "{scenario}", "--no-sim", "--connect", "/dev/ttyUSB9:9600"],
+     r"4 vehicle\(s\) on 9600 baud: even the minimum rates need"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
     path = scenario_copy(tmp_path, 72)

@@ -18,6 +18,7 @@ from gcs.link.preflight import (
     StreamNeed,
     Verdict,
     budget_rates,
+    budgets_for,
     evaluate_failsafe,
     frame_bytes,
     link_bytes_per_s,
@@ -111,3 +112,11 @@ def test_ardupilot_rules_and_a_custom_policy():
     assert wanted["FS_GCS_ENABLE"] == 5  # land
     with pytest.raises(ValueError, match="no failsafe rules"):
         policy.rules("inav")
+
+
+def test_budgets_per_link_url_use_the_baud_in_the_url():
+    budgets = budgets_for({"/dev/ttyUSB0:57600": 2, "udpin:0.0.0.0:14550": 50}, 20.0)
+    radio = budgets["/dev/ttyUSB0:57600"]
+    assert radio.scale < 1.0
+    assert radio.setpoint_hz < 20.0
+    assert budgets["udpin:0.0.0.0:14550"].scale == 1.0
