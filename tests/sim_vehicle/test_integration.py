@@ -449,13 +449,20 @@ def test_shared_epoch_gives_one_clock_across_processes(vehicle, client):
             "--speedup", "1.5")
     vehicle("--bind-port", "0", "--peer-port", str(cb.port), "--epoch", repr(epoch),
             "--speedup", "1.5", "--instance", "1")
-    for c, sysid in ((ca, 1), (cb, 2), (ca, 1), (cb, 2)):
+    assert ca.heartbeat(1) is not None  # the clients learn where the vehicles are
+    assert cb.heartbeat(2) is not None
+    for k, (c, sysid) in enumerate(((ca, 1), (cb, 2), (ca, 1), (cb, 2))):
+        # A TIMESYNC request is answered with the vehicle's clock at reception, which lies
+        # between our send and our receive: on the shared clock, 1.5 x (wall - epoch).
+        sent = time.monotonic()
+        c.mav.timesync_send(0, 1000 + k)
+        reply = c.recv("TIMESYNC", 3, lambda m, k=k: m.ts1 == 1000 + k)
+        got = time.monotonic()
+        assert reply is not None
+        assert 1.5 * (sent - epoch) - 1e-3 <= reply.tc1 * 1e-9 <= 1.5 * (got - epoch) + 1e-3
+        # Telemetry is stamped with the simulated time the bank reached: never ahead of it.
         m = c.position(sysid)
-        received = time.monotonic()
-        # time_boot_ms is the fleet clock: 1.5 x (wall - epoch), minus at most one telemetry
-        # interval (1/30 s simulated), a loop tick and the scheduling delay of a busy machine.
-        lag = 1.5 * (received - epoch) - m.time_boot_ms / 1000.0
-        assert -0.05 < lag < 0.3, (sysid, lag)
+        assert m.time_boot_ms / 1000.0 <= 1.5 * (time.monotonic() - epoch) + 1e-3
 
 
 def _free_block(n: int, start: int) -> int:
