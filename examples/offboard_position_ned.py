@@ -40,12 +40,15 @@ print(f"connected to system {sysid} (autopilot {heartbeat.autopilot}, type {hear
 
 
 def command(cmd, *params):
-    """Send COMMAND_LONG and return the MAV_RESULT of its COMMAND_ACK."""
+    """Send COMMAND_LONG (up to 3 tries, as MAVSDK does) and return its ACK's MAV_RESULT."""
     values = list(params) + [0.0] * (7 - len(params))
-    link.mav.command_long_send(sysid, 1, cmd, 0, *values)
-    ack = link.recv_match(type="COMMAND_ACK", blocking=True, timeout=3,
-                          condition=f"COMMAND_ACK.command=={cmd}")
-    return None if ack is None else ack.result
+    for confirmation in range(3):
+        link.mav.command_long_send(sysid, 1, cmd, confirmation, *values)
+        ack = link.recv_match(type="COMMAND_ACK", blocking=True, timeout=2,
+                              condition=f"COMMAND_ACK.command=={cmd}")
+        if ack is not None:
+            return ack.result
+    return None
 
 
 def send_setpoint(x, y, z):
