@@ -27,7 +27,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
 BENCHES: dict[str, tuple[str, str]] = {
     "astar": ("gcs.bench.astar", "grid A* vs networkx/pathfinding3d, scaling, smoothing"),
     "sim": ("gcs.bench.sim", "physics/control step cost, single and batched; real-time capacity"),
+    "mpc": ("gcs.bench.mpc", "local planning step (planes+APF+OSQP MPC) vs cvxpy peers"),
     "global": ("gcs.bench.global_planning", "Table I (A*, RRT*, M-RRT*...) and Fig 9 sweep"),
+    "multi": ("gcs.bench.multi", "multi-vehicle SIPP vs space-time A*: 27–200 vehicles, forests"),
     "fleet": ("gcs.bench.fleet", "sim-fleet real-time capacity: process per vehicle vs batched"),
     "link": ("gcs.bench.link", "100 sim vehicles: GCS CPU, setpoint jitter, latency vs pymavlink"),
 }

@@ -50,9 +50,10 @@ class MultiPlan:
     order: tuple[int, ...]
     lower_bounds: tuple[int, ...]
     rounds: int
-    planning_time_s: float
+    planning_time_s: float  # wall clock
     expansions: int
     table: ReservationTable = field(repr=False)
+    planning_cpu_s: float = 0.0  # this process's CPU time (robust to a shared machine)
 
     @property
     def sum_of_costs(self) -> int:
@@ -101,6 +102,7 @@ def plan_prioritized(grid: MultiGrid, sep: CellSeparation, starts: Sequence[Cell
     if len(set(goals)) != n:
         raise ValueError("two vehicles share a goal cell")
     t_begin = time.perf_counter()
+    cpu_begin = time.process_time()
     deadline = t_begin + time_budget_s
     distances = distances or DistanceCache(grid)
     fields = [distances.field(grid.flat(g)) if grid.free(g) else None for g in goals]
@@ -158,4 +160,4 @@ def plan_prioritized(grid: MultiGrid, sep: CellSeparation, starts: Sequence[Cell
         status=MultiStatus.SOLVED if not failed_ids else MultiStatus.PARTIAL,
         paths=tuple(paths), failed=failed_ids, order=tuple(order), lower_bounds=tuple(lbs),
         rounds=rounds, planning_time_s=time.perf_counter() - t_begin, expansions=expansions,
-        table=table)
+        table=table, planning_cpu_s=time.process_time() - cpu_begin)

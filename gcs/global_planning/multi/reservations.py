@@ -30,8 +30,16 @@ from gcs.global_planning.multi.cells import MOVE_OF, MOVES, SQRT3, CellSeparatio
 from gcs.model.world import MovingObstacle
 
 INF = 1 << 60  # "for ever", in ticks or half-ticks
-_TICK_BITS = 22  # move_block keys are (flat << _TICK_BITS) | tick
+TICK_BITS = 22  # move_block keys are (flat << TICK_BITS) | tick
 MOVE_OK, MOVE_BLOCKED, MOVE_BLOCKED_FOREVER = 0, 1, 2
+
+try:  # numba is a declared dependency (see pyproject); without it the check runs slowly.
+    import numba
+
+    _jit = numba.njit(cache=True, nogil=True)
+except ImportError:  # pragma: no cover - exercised only where numba is missing
+    def _jit(fn):
+        return fn
 _MOVE_T = [tuple(int(v) for v in m) for m in MOVES]
 Cell = tuple[int, int, int]
 
@@ -51,6 +59,28 @@ def _runs(flat: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     starts = np.flatnonzero(new)
     ends = np.append(starts[1:], len(f)) - 1
     return f[starts], h[starts], h[ends]
+
+
+@_jit
+def check_move(x, y, z, ax, ay, az, k, ent, cnt, n_ticks, holds, n_holds, tab, rh, rz, w, t):
+    """The exact move check of :meth:`ReservationTable.move_check` over all reserved rows."""
+    for i in range(n_holds):
+        dx, dy, dz = holds[i, 0] - x, holds[i, 1] - y, holds[i, 2] - z
+        if -rh <= dx <= rh and -rh <= dy <= rh and -rz <= dz <= rz and holds[i, 3] <= k:
+            key = (((dx + rh) * w + dy + rh) * t + dz + rz) * 125 \
+                + (2 - ax) * 25 + (2 - ay) * 5 + 2 - az
+            if tab[key]:
+                return MOVE_BLOCKED_FOREVER
+    if k < n_ticks:
+        for i in range(cnt[k]):
+            dx, dy, dz = ent[k, i, 0] - x, ent[k, i, 1] - y, ent[k, i, 2] - z
+            if -rh <= dx <= rh and -rh <= dy <= rh and -rz <= dz <= rz:
+                key = (((dx + rh) * w + dy + rh) * t + dz + rz) * 125 \
+                    + (ent[k, i, 3] - ax + 2) * 25 + (ent[k, i, 4] - ay + 2) * 5 \
+                    + ent[k, i, 5] - az + 2
+                if tab[key]:
+                    return MOVE_BLOCKED
+    return MOVE_OK
 
 
 def _free_intervals(marks: list[tuple[int, int]]) -> list[tuple[int, int]]:
@@ -105,7 +135,7 @@ class ObstacleLayer:
         """Reserve ``moving`` for ``horizon_ticks`` ticks of ``tick_s`` s from ``t0_s``."""
         if not moving or horizon_ticks <= 0:
             return cls.empty()
-        if horizon_ticks >= 1 << _TICK_BITS:
+        if horizon_ticks >= 1 << TICK_BITS:
             raise ValueError(f"obstacle horizon {horizon_ticks} ticks is too long")
         res = grid.resolution_m
         origin = grid.voxels.origin_ned_m
@@ -132,7 +162,7 @@ class ObstacleLayer:
                 for sh in shapes:
                     near |= sh.signed_distance(centres) < pad
                 f = _flat(cells[near], grid.shape)
-                blocks.append((f << _TICK_BITS) | k)
+                blocks.append((f << TICK_BITS) | k)
                 flats.append(f)
                 ticks.append(np.full(len(f), k, np.int64))
         marks: dict[int, list[tuple[int, int]]] = {}
@@ -155,15 +185,21 @@ class ReservationTable:
         self.obstacles = obstacles or ObstacleLayer.empty()
         self._marks: dict[int, list[tuple[int, int]]] = {}
         self._cache: dict[int, list[tuple[int, int]]] = {}
-        self._ticks: list[dict[tuple[int, int, int], list[tuple[int, ...]]]] = []
-        self._holds: dict[tuple[int, int, int], list[tuple[int, int, int, int]]] = {}
+        # Exact move checks scan every reserved vehicle of a tick (numba kernel below):
+        # _ent[k, i] = (x, y, z, mx, my, mz) of the i-th vehicle moving/waiting in tick k,
+        # _holds[i] = (x, y, z, t_hold) of a vehicle holding its goal from tick t_hold on.
+        self._ent = np.zeros((64, 16, 6), np.int32)
+        self._cnt = np.zeros(64, np.int32)
+        self._n_ticks = 0
+        self._holds = np.zeros((16, 4), np.int32)
+        self._n_holds = 0
+        self._tab = np.frombuffer(sep.table, np.uint8)
         self.paths: dict[int, tuple[int, list[Cell]]] = {}
-        self._bw, self._bt = sep.wide, sep.tall
 
     @property
     def last_tick(self) -> int:
         """After this tick only holds (stationary vehicles) and no obstacles remain reserved."""
-        return max(len(self._ticks), self.obstacles.horizon_ticks)
+        return max(self._n_ticks, self.obstacles.horizon_ticks)
 
     # ---- reserving -------------------------------------------------------------------------
     def add_path(self, agent: int, cells: Sequence[Cell], t0: int = 0) -> None:
@@ -206,25 +242,31 @@ class ReservationTable:
             touched.append(a)
         for a in touched:
             self._cache.pop(a, None)
-        # Entries for the exact move checks, in every bucket a conflict could reach.
-        while len(self._ticks) < t_end:
-            self._ticks.append({})
-        for k in range(n_moves):
-            x, y, z = (int(v) for v in p[k])
-            mx, my, mz = (int(v) for v in moves[k])
-            entry = (x, y, z, mx, my, mz)
-            for b in self._buckets(x, y, z):
-                self._ticks[t0 + k].setdefault(b, []).append(entry)
-        x, y, z = (int(v) for v in p[-1])
-        for b in self._buckets(x, y, z):
-            self._holds.setdefault(b, []).append((x, y, z, t_end))
+        # Rows for the exact move checks.
+        if n_moves:
+            ticks = t0 + np.arange(n_moves)
+            self._grow(t_end, 0)
+            self._grow(t_end, int(self._cnt[ticks].max()) + 1)
+            rows = self._cnt[ticks]
+            self._ent[ticks, rows, :3] = p[:n_moves]
+            self._ent[ticks, rows, 3:] = moves
+            self._cnt[ticks] += 1
+            self._n_ticks = max(self._n_ticks, t_end)
+        if self._n_holds == len(self._holds):
+            self._holds = np.vstack([self._holds, np.zeros_like(self._holds)])
+        self._holds[self._n_holds] = (*p[-1], t_end)
+        self._n_holds += 1
 
-    def _buckets(self, x: int, y: int, z: int) -> list[tuple[int, int, int]]:
-        rh, rz, bw, bt = self.sep.rh, self.sep.rz, self._bw, self._bt
-        return [(i, j, k)
-                for i in range((x - rh) // bw, (x + rh) // bw + 1)
-                for j in range((y - rh) // bw, (y + rh) // bw + 1)
-                for k in range((z - rz) // bt, (z + rz) // bt + 1)]
+    def _grow(self, n_ticks: int, per_tick: int) -> None:
+        t_cap, n_cap, _ = self._ent.shape
+        if n_ticks <= t_cap and per_tick <= n_cap:
+            return
+        t_new, n_new = max(t_cap, 2 * n_ticks), max(n_cap, 2 * per_tick)
+        ent = np.zeros((t_new, n_new, 6), np.int32)
+        ent[:t_cap, :n_cap] = self._ent
+        cnt = np.zeros(t_new, np.int32)
+        cnt[:t_cap] = self._cnt
+        self._ent, self._cnt = ent, cnt
 
     # ---- queries ---------------------------------------------------------------------------
     def safe_intervals(self, flat: int) -> list[tuple[int, int]]:
@@ -253,33 +295,26 @@ class ReservationTable:
             return i
         return -1
 
+    def kernel_args(self) -> tuple:
+        """The reserved rows and the rule's constants, in :func:`check_move`'s argument order
+        after ``k`` (valid until the next :meth:`add_path`), for searches that call the kernel
+        directly in their inner loop."""
+        sep = self.sep
+        return (self._ent, self._cnt, self._n_ticks, self._holds, self._n_holds, self._tab,
+                sep.rh, sep.rz, sep.wide, sep.tall)
+
     def move_check(self, x: int, y: int, z: int, mi: int, k: int, flat: int,
                    n_flat: int) -> int:
         """May a vehicle at cell (x, y, z) (flat index ``flat``) make move ``mi`` to ``n_flat``
         during tick ``k``? Checks, exactly, every reserved vehicle and the moving obstacles (not
         the instants' safe intervals). Returns MOVE_OK, MOVE_BLOCKED, or MOVE_BLOCKED_FOREVER
         when a vehicle holding its goal blocks it (then no later tick can work either)."""
-        ax, ay, az = _MOVE_T[mi]
-        sep = self.sep
-        rh, rz, w, t, tab = sep.rh, sep.rz, sep.wide, sep.tall, sep.table
-        bucket = (x // self._bw, y // self._bw, z // self._bt)
-        for ex, ey, ez, t_hold in self._holds.get(bucket, ()):
-            dx, dy, dz = ex - x, ey - y, ez - z
-            if -rh <= dx <= rh and -rh <= dy <= rh and -rz <= dz <= rz:
-                key = (((dx + rh) * w + dy + rh) * t + dz + rz) * 125 \
-                    + (2 - ax) * 25 + (2 - ay) * 5 + 2 - az
-                if tab[key] and t_hold <= k:
-                    return MOVE_BLOCKED_FOREVER
         blocks = self.obstacles.move_block
         if blocks and k < self.obstacles.horizon_ticks and (
-                ((flat << _TICK_BITS) | k) in blocks or ((n_flat << _TICK_BITS) | k) in blocks):
+                ((flat << TICK_BITS) | k) in blocks or ((n_flat << TICK_BITS) | k) in blocks):
             return MOVE_BLOCKED
-        if k < len(self._ticks):
-            for ex, ey, ez, bx, by, bz in self._ticks[k].get(bucket, ()):
-                dx, dy, dz = ex - x, ey - y, ez - z
-                if -rh <= dx <= rh and -rh <= dy <= rh and -rz <= dz <= rz:
-                    key = (((dx + rh) * w + dy + rh) * t + dz + rz) * 125 \
-                        + (bx - ax + 2) * 25 + (by - ay + 2) * 5 + bz - az + 2
-                    if tab[key]:
-                        return MOVE_BLOCKED
-        return MOVE_OK
+        ax, ay, az = _MOVE_T[mi]
+        sep = self.sep
+        return int(check_move(x, y, z, ax, ay, az, k, self._ent, self._cnt, self._n_ticks,
+                               self._holds, self._n_holds, self._tab, sep.rh, sep.rz, sep.wide,
+                               sep.tall))

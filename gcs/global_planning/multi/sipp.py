@@ -28,10 +28,13 @@ from gcs.global_planning.multi.cells import MOVES, MultiGrid
 from gcs.global_planning.multi.heuristic import UNREACHABLE
 from gcs.global_planning.multi.reservations import (
     INF,
+    MOVE_BLOCKED,
     MOVE_BLOCKED_FOREVER,
     MOVE_OK,
+    TICK_BITS,
     Cell,
     ReservationTable,
+    check_move,
 )
 
 _IV_BITS = 12  # state key = (flat << _IV_BITS) | interval index
@@ -101,7 +104,9 @@ def sipp(grid: MultiGrid, table: ReservationTable, start: Cell, goal: Cell, t0: 
     _, ny, nz = grid.shape
     offs = [(m[0] * ny + m[1]) * nz + m[2] for m in MOVE_T]
     allowed = grid.allowed
-    move_check = table.move_check
+    kargs = table.kernel_args()
+    blocks = table.obstacles.move_block
+    obs_horizon = table.obstacles.horizon_ticks
     gx, gy, gz = goal
     s_flat = grid.flat(start)
     iv0 = table.interval_at(s_flat, t0)
@@ -146,9 +151,16 @@ def sipp(grid: MultiGrid, table: ReservationTable, start: Cell, goal: Cell, t0: 
                 if n_key in closed:
                     continue
                 td = max(t, a - 1)
+                if td + 1 >= best.get(n_key, INF):  # reached as early already
+                    continue
                 t_max = min(iv_end, b - 1, horizon - 1)
                 while td <= t_max:
-                    verdict = move_check(x, y, z, mi, td, flat, n_flat)
+                    if blocks and td < obs_horizon and (
+                            ((flat << TICK_BITS) | td) in blocks
+                            or ((n_flat << TICK_BITS) | td) in blocks):
+                        verdict = MOVE_BLOCKED
+                    else:
+                        verdict = check_move(x, y, z, mx, my, mz, td, *kargs)
                     if verdict == MOVE_OK:
                         break
                     td = t_max + 1 if verdict == MOVE_BLOCKED_FOREVER or td > quiet_after \

@@ -1,0 +1,91 @@
+"""Whole missions: hello4 and the 27-vehicle tud27 plan verified end to end, and the
+`gcs plan-mission` command (budget: ~20 s, most of it tud27)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs.cli import main
+from gcs.config import PhaseKind, load_scenario
+from gcs.global_planning.multi.mission import MissionStatus, plan_mission
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _speeds(trajs, dt_s=0.05):
+    out = []
+    for t in trajs:
+        p = t.positions_at(np.arange(t.t_start_s, t.t_end_s, dt_s))
+        out.append(np.linalg.norm(np.diff(p, axis=0), axis=1) / dt_s)
+    return np.concatenate(out)
+
+
+def test_hello4_mission_is_verified_and_flies_from_spawn_to_ground():
+    sc = load_scenario(ROOT / "scenarios/hello4.toml")
+    plan = plan_mission(sc)
+    assert plan.status is MissionStatus.VERIFIED
+    v = plan.verification
+    assert not v.conflicts
+    assert v.min_ratio >= 1.0
+    assert v.min_clearance_m >= sc.separation.vehicle_radius_m
+    assert len(plan.trajectories) == sc.fleet.count
+    for k, t in enumerate(plan.trajectories):
+        assert np.allclose(t.pos_ned_m[0], sc.fleet.spawn_ned_m[k])
+        assert t.pos_ned_m[-1][2] == pytest.approx(0.0)  # landed
+    assert _speeds(plan.trajectories).max() <= sc.planning.vmax_m_s * 1.01
+
+
+def test_tud27_mission_is_verified_and_forms_the_patterns():
+    sc = load_scenario(ROOT / "scenarios/tud27.toml")
+    plan = plan_mission(sc, sample_dt_s=0.05)
+    assert plan.status is MissionStatus.VERIFIED
+    v = plan.verification
+    assert len(v.conflicts) == 0
+    assert v.min_ratio >= 1.0
+    assert v.min_ratio_lower_bound > 0.95  # the metric cannot dip further between samples
+    assert v.min_static_clearance_m >= sc.separation.vehicle_radius_m
+    assert v.min_moving_clearance_m >= sc.separation.vehicle_radius_m
+    assert not v.out_of_bounds
+    # At the end of each formation leg every slot is taken by exactly one vehicle.
+    legs = {leg.target: leg for leg in plan.legs if leg.kind == PhaseKind.FORMATION.value}
+    assert set(legs) == {"18", "TUD"}
+    for name, leg in legs.items():
+        slots = sc.formation(name).slots_ned_m
+        at = np.array([t.positions_at(np.array([leg.t_end_s]))[0] for t in plan.trajectories])
+        assert not leg.failed
+        assert sorted(leg.slot_of) == list(range(27))
+        assert np.allclose(at, slots[list(leg.slot_of)], atol=1e-6)
+        assert leg.sum_of_costs >= leg.lower_bound_sum
+    # Distinct landing spots on the ground.
+    ends = np.array([t.pos_ned_m[-1] for t in plan.trajectories])
+    assert np.allclose(ends[:, 2], 0.0)
+    gaps = np.linalg.norm(ends[:, None, :2] - ends[None, :, :2], axis=2) + np.eye(27) * 99
+    assert gaps.min() >= sc.separation.horizontal_m
+
+
+def test_plan_mission_cli_writes_plans_verification_and_plot(tmp_path, capsys):
+    rc = main(["plan-mission", str(ROOT / "scenarios/hello4.toml"), "--out", str(tmp_path)])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["status"] == "verified"
+    assert summary["verification"]["conflicts"] == 0
+    plans = json.loads((tmp_path / "plans.json").read_text())
+    assert len(plans["vehicles"]) == 4
+    assert len(plans["vehicles"][0]["t_s"]) == len(plans["vehicles"][0]["pos_ned_m"])
+    ver = json.loads((tmp_path / "verification.json").read_text())
+    assert ver["chosen"]["ok"] is True
+    assert (tmp_path / "mission.png").stat().st_size > 10_000
+
+
+def test_plan_mission_cli_bad_resolution_is_one_line(tmp_path, capsys):
+    rc = main(["plan-mission", str(ROOT / "scenarios/hello4.toml"), "--out", str(tmp_path),
+               "--resolution", "-1"])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert "--resolution" in err[0]
+    assert "-1" in err[0]
