@@ -1,6 +1,7 @@
 """Interoperability: clients that have never seen this code fly and read the simulated vehicle.
 
-- MAVSDK (pip ``mavsdk`` 4.x, the native binding, ``mavsdk.asyncio``): connect, arm,
+- MAVSDK (pip ``mavsdk`` 4.x, the native binding, ``mavsdk.asyncio``): connect, health,
+  parameters (INT32 and REAL32), arm,
   set_takeoff_altitude, takeoff, offboard with set_position_ned, reach the target,
   telemetry position_velocity_ned / in_air / flight_mode, land, auto-disarm.
 - MAVProxy 1.8 (headless console on a pipe): it reads the PX4 mode and the arm state.
@@ -48,6 +49,7 @@ async def _mavsdk_flight(port: int) -> dict:
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync
+    from mavsdk.asyncio.plugins.param import ParamAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
     from mavsdk.plugins.offboard import PositionNedYaw
     from mavsdk.plugins.telemetry import FlightMode
@@ -61,6 +63,15 @@ async def _mavsdk_flight(port: int) -> dict:
         seen["sysid"] = await system.get_system_id()
         action, offboard, telemetry = (ActionAsync(system), OffboardAsync(system),
                                        TelemetryAsync(system))
+        health = await _first(telemetry.subscribe_health(),
+                              lambda h: h.is_global_position_ok and h.is_home_position_ok, 10.0)
+        seen["armable"] = health.is_armable
+        param = ParamAsync(system)  # INT32 parameters travel bytewise, as with PX4
+        seen["obl_default"] = await param.get_param_int("COM_OBL_RC_ACT")
+        await param.set_param_int("COM_OBL_RC_ACT", 5)
+        seen["obl_set"] = await param.get_param_int("COM_OBL_RC_ACT")
+        await param.set_param_int("COM_OBL_RC_ACT", 0)
+        seen["loss_t"] = await param.get_param_float("COM_OF_LOSS_T")
         await action.set_takeoff_altitude(3.0)
         seen["takeoff_alt"] = await action.get_takeoff_altitude()
         await action.arm()
@@ -94,6 +105,9 @@ def test_mavsdk_flies_the_vehicle(vehicle):
     vehicle("--bind-port", "0", "--peer-port", str(port))
     seen = asyncio.run(asyncio.wait_for(_mavsdk_flight(port), 60.0))
     assert seen["sysid"] == 1
+    assert seen["armable"]
+    assert (seen["obl_default"], seen["obl_set"]) == (0, 5)
+    assert seen["loss_t"] == pytest.approx(1.0)
     assert seen["takeoff_alt"] == pytest.approx(3.0)
     assert seen["takeoff_down"] == pytest.approx(-3.0, abs=0.3)  # MIS_TAKEOFF_ALT was used
     assert seen["reached"] == pytest.approx((2.0, -1.0, -3.5), abs=0.1)
