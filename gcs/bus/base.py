@@ -29,6 +29,7 @@ from __future__ import annotations
 import itertools
 import logging
 import threading
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -152,6 +153,10 @@ class SwarmBus(ABC):
     def _subscribe_liveliness(self, expression: str, on_change: LivelinessHandler) -> Closer:
         """Call ``on_change(key, alive)`` for tokens matching ``expression``, the ones that
         already exist included."""
+
+    @abstractmethod
+    def _has_subscribers(self, key: str) -> bool:
+        """Whether a subscription anywhere (this bus included) matches concrete ``key``."""
 
     @abstractmethod
     def _close_transport(self) -> None:
@@ -293,6 +298,20 @@ class SwarmBus(ABC):
         liveliness change) or ``timeout_s`` passes; returns the predicate's last value."""
         with self._cond:
             return bool(self._cond.wait_for(predicate, timeout=timeout_s))
+
+    def wait_subscribed(self, key: str, timeout_s: float) -> bool:
+        """Wait (polling every 2 ms, at most ``timeout_s``) until some subscription matches
+        concrete ``key`` (e.g. ``bus.keys.trajectory(3)``): publications before that are
+        lost, as Zenoh routes only to declared subscribers."""
+        self._check_open()
+        if self.keys.parse(key).topic is Topic.WORKER_ALIVE:
+            raise ValueError(f"{key} is a liveliness key; tokens have no subscribers to wait for")
+        deadline = time.monotonic() + timeout_s
+        while not self._has_subscribers(key):
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.002)
+        return True
 
     # --------------------------------------------------------------------------- liveliness
     def declare_worker(self, name: str) -> Subscription:

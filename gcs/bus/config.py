@@ -54,6 +54,9 @@ class BusConfig:
     ``lease_s``: a peer that stops answering (hung, or its machine lost) is declared gone
     after this many seconds — its liveliness tokens disappear. A process that dies is seen
     gone at once (its TCP connection closes). Zenoh's default is 10 s; ours is 1 s.
+
+    ``open_delay_s``: how long opening a peer session waits for its peers to connect before
+    it returns (Zenoh's ``scouting/delay``, 0.5 s by default); they keep connecting after.
     """
 
     fleet: str = DEFAULT_FLEET
@@ -62,6 +65,7 @@ class BusConfig:
     connect: tuple[str, ...] = ()
     lease_s: float = 1.0
     multicast_scouting: bool = False
+    open_delay_s: float = 0.5
 
     def __post_init__(self) -> None:
         try:
@@ -79,6 +83,9 @@ class BusConfig:
             object.__setattr__(self, field, tuple(check_endpoint(field, e) for e in value))
         if not (isinstance(self.lease_s, int | float) and 0.1 <= self.lease_s <= 60.0):
             raise BusConfigError(f"bus config: lease_s {self.lease_s!r} is not in 0.1..60 s")
+        if not (isinstance(self.open_delay_s, int | float) and 0.0 <= self.open_delay_s <= 10.0):
+            raise BusConfigError(f"bus config: open_delay_s {self.open_delay_s!r} is not in "
+                                 "0..10 s")
         if self.mode is BusMode.CLIENT:
             if self.listen:
                 raise BusConfigError(f"bus config: a client does not listen (listen="

@@ -32,6 +32,10 @@ class MemoryNetwork:
         for handler in targets:
             handler(key, payload)
 
+    def has_subscribers(self, key: str) -> bool:
+        with self._lock:
+            return any(matches(expr, key) for expr, _ in self._subscribers.values())
+
     def subscribe(self, expression: str, handler: SampleHandler) -> Closer:
         ident = next(self._ids)
         with self._lock:
@@ -90,6 +94,9 @@ class MemoryBus(SwarmBus):
 
     def _subscribe_liveliness(self, expression: str, on_change: LivelinessHandler) -> Closer:
         return self.network.subscribe_liveliness(expression, on_change)
+
+    def _has_subscribers(self, key: str) -> bool:
+        return self.network.has_subscribers(key)
 
     def _close_transport(self) -> None:
         """Nothing to release: subscriptions and tokens closed with the bus."""

@@ -22,6 +22,7 @@ Reserved flag bits must be zero. :func:`decode` never raises anything but :class
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
@@ -182,6 +183,10 @@ def _check_finite(what: str, field: str, values: tuple[float, ...] | np.ndarray)
         raise WireError(f"{what}: {field} has a non-finite value")
 
 
+def _is_plus_zero(value: float) -> bool:
+    return value == 0.0 and math.copysign(1.0, value) > 0
+
+
 def _decode_text(what: str, field: str, raw: bytes) -> str:
     try:
         return raw.decode("utf-8")
@@ -207,6 +212,8 @@ def _decode_state(payload: bytes) -> VehicleState:
     if landed not in _LANDED_OF_CODE:
         raise WireError(f"{what}: landed code {landed} is not one of {sorted(_LANDED_OF_CODE)}")
     _check_finite(what, "t_s/pos_ned_m/vel_ned_m_s/yaw_rad", (t, *pos, *vel, yaw))
+    if not flags & _YAW_KNOWN and not _is_plus_zero(yaw):
+        raise WireError(f"{what}: yaw_rad {yaw} is carried while flagged unknown (must be 0)")
     mode = _decode_text(what, "mode", payload[base:])
     return VehicleState(vid, t, np.array(pos), np.array(vel),
                         yaw if flags & _YAW_KNOWN else float("nan"),
@@ -252,7 +259,7 @@ def _decode_obstacle(payload: bytes) -> ObstacleState:
     cylinder = bool(flags & _CYLINDER)
     if cylinder and not height > 0:
         raise WireError(f"{what}: cylinder height_m {height} must be > 0")
-    if not cylinder and height != 0.0:
+    if not cylinder and not _is_plus_zero(height):
         raise WireError(f"{what}: sphere carries height_m {height}, expected 0")
     try:
         return ObstacleState(name, t, np.array(pos), np.array(vel), radius,

@@ -83,6 +83,7 @@ def zenoh_config(config: BusConfig) -> zenoh.Config:
     z.insert_json5("connect/endpoints", json.dumps(list(config.connect)))
     z.insert_json5("scouting/multicast/enabled", json.dumps(config.multicast_scouting))
     z.insert_json5("transport/link/tx/lease", json.dumps(round(config.lease_s * 1000)))
+    z.insert_json5("scouting/delay", json.dumps(round(config.open_delay_s * 1000)))
     return z
 
 
@@ -129,23 +130,31 @@ class ZenohBus(SwarmBus):
             raise BusForkError(f"this bus was opened in pid {self._pid}, not in this process "
                                f"({os.getpid()}): open one bus per process, after spawning")
 
+    def _publisher(self, key: str, topic: Topic) -> zenoh.Publisher:
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            with self._pub_lock:
+                publisher = self._publishers.get(key)
+                if publisher is None:
+                    publisher = self._session.declare_publisher(
+                        key, congestion_control=zenoh.CongestionControl.DROP,
+                        **_PUT_OPTIONS[topic])
+                    self._publishers[key] = publisher
+        return publisher
+
     def _put(self, key: str, payload: bytes, topic: Topic) -> None:
         self._check_process()
-        publisher = self._publishers.get(key)
         try:
-            if publisher is None:
-                with self._pub_lock:
-                    publisher = self._publishers.get(key)
-                    if publisher is None:
-                        publisher = self._session.declare_publisher(
-                            key, congestion_control=zenoh.CongestionControl.DROP,
-                            **_PUT_OPTIONS[topic])
-                        self._publishers[key] = publisher
-            publisher.put(payload)
+            self._publisher(key, topic).put(payload)
         except zenoh.ZError as exc:
             if self._session.is_closed():
                 raise BusClosedError(f"the bus of fleet {self.fleet!r} is closed") from None
             raise BusError(f"publishing on {key} failed: {exc}") from None
+
+    def _has_subscribers(self, key: str) -> bool:
+        self._check_process()
+        publisher = self._publisher(key, self.keys.parse(key).topic)
+        return bool(publisher.matching_status.matching)
 
     def _subscribe(self, expression: str, on_sample: SampleHandler) -> Closer:
         self._check_process()
