@@ -249,7 +249,12 @@ async def _run_with_operator(link: GroundLink, scenario: Scenario,
 
 
 class _SeparationWatch:
-    """Smallest pairwise separation ratio seen (10 Hz, vehicles with a position)."""
+    """Smallest pairwise separation ratio flown (10 Hz, vehicles with a position).
+
+    Snapshots arrive at different instants (a vehicle process sends its vehicles' positions in
+    one burst, another process a few ms later), so each position is first carried to a common
+    time with its own velocity: ``p + v · (t_common − t_s)``. Comparing raw latest positions
+    mixes instants and under-reports the separation of moving vehicles."""
 
     def __init__(self, link: GroundLink, sysids: list[int], scenario: Scenario) -> None:
         self.link, self.sysids, self.spec = link, sysids, scenario.separation
@@ -266,7 +271,10 @@ class _SeparationWatch:
     async def _run(self) -> None:
         while True:
             snaps = [self.link.telemetry.snapshot(s) for s in self.sysids]
-            pts = np.array([s.pos_ned_m for s in snaps if s is not None and s.has_position])
-            if len(pts) >= 2:
+            snaps = [s for s in snaps if s is not None and s.has_position and
+                     np.all(np.isfinite(s.vel_ned_m_s))]
+            if len(snaps) >= 2:
+                t_common = max(s.t_s for s in snaps)
+                pts = np.array([s.pos_ned_m + s.vel_ned_m_s * (t_common - s.t_s) for s in snaps])
                 self.min_ratio = min(self.min_ratio, self.spec.pairwise_min_ratio(pts)[0])
             await asyncio.sleep(0.1)
