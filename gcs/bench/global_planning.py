@@ -8,10 +8,15 @@ tree. Clearance 0.40 m (vehicle radius 0.25 m + margin 0.15 m, the scenario defa
 Per planner and seed: plan, verify the path with the continuous segment check, then
 time-parametrise it with the same function for every planner (vmax 2 m/s, amax 2 m/s²) and
 fly it through sim_vehicle's dynamics + PID in-process (``gcs.bench.energy``); energy is
-∫ Σ k_τ ω³ dt. Energy is normalised to the median of RRT* = 1, as the paper does; times are
-also given as ratios to RRT* measured in the same run. A* is deterministic: it is timed on
-every seed and flown once. JSON on stdout; ``--out`` also writes it to a file; ``--png-dir``
-writes the figures.
+∫ Σ k_τ ω³ dt. Energy is normalised to the median of RRT* = 1, as the paper does.
+
+Timing: the planners run interleaved (seed by seed, every planner in turn) after one untimed
+warm-up each, so drifting machine load hits all alike. Both the planner's wall time
+(``time_s``) and the process CPU time (``cpu_s``, less sensitive to other processes on a
+shared machine) are reported; orderings and figures use CPU time, and ``cpu_ratio_to_rrt``
+is the median over seeds of the paired ratio to RRT* on the same seed. A* is deterministic:
+it is timed on every seed and flown once. JSON on stdout; ``--out`` also writes it to a
+file; ``--png-dir`` writes the figures.
 """
 
 from __future__ import annotations
@@ -22,12 +27,13 @@ import os
 import platform
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from gcs.bench.global_ompl import ompl_available, seed_ompl, solve_ompl_rrtstar
-from gcs.global_planning.catalog import LABELS, make_planner
+from gcs.global_planning.catalog import LABELS, make_planner, planner_class
 from gcs.global_planning.problem import PlannerStatus, PlanningProblem, PlanResult, PlanStats
 from gcs.global_planning.timing import time_parametrize
 from gcs.global_planning.validity import ValidityChecker
@@ -86,23 +92,44 @@ def _pct(values: list[float]) -> dict[str, float | None]:
             "min": float(a.min()), "max": float(a.max())}
 
 
-def run_planner(name: str, problem: PlanningProblem, seeds: int, checker: ValidityChecker,
-                **params) -> list[PlanResult]:
-    """One untimed warm-up solve (numba compilation, imports), then ``seeds`` solves, each
-    with a fresh planner so A* rebuilds its grid every time."""
-    def once(seed: int) -> PlanResult:
-        t0 = time.perf_counter()
-        try:
-            if name == "ompl-rrt":
-                return solve_ompl_rrtstar(problem, seed=seed, **params)
-            return make_planner(name, **params).solve(problem, seed)
-        except (ArithmeticError, AssertionError, LookupError, RuntimeError, ValueError) as exc:
-            # A planner bug must not lose the other rows: record it as a failed run.
-            stats = PlanStats(time.perf_counter() - t0, extra={"error": repr(exc)})
-            return PlanResult.failure(PlannerStatus.NO_PATH, f"planner raised {exc!r}", stats)
+@dataclass(frozen=True)
+class Run:
+    """One solve: the planner's result and the process CPU time it took (s)."""
 
-    once(seeds)
-    return [once(seed) for seed in range(seeds)]
+    result: PlanResult
+    cpu_s: float
+
+
+Job = tuple[str, dict]  # (catalog name or "ompl-rrt", planner parameters)
+
+
+def solve_once(job: Job, problem: PlanningProblem, seed: int) -> Run:
+    """A fresh planner (so A* rebuilds its grid) solves once. A planner that raises is
+    recorded as a failed run with the error, so one bug does not lose the other rows."""
+    name, params = job
+    c0, t0 = time.process_time(), time.perf_counter()
+    try:
+        if name == "ompl-rrt":
+            res = solve_ompl_rrtstar(problem, seed=seed, **params)
+        else:
+            res = make_planner(name, **params).solve(problem, seed)
+    except (ArithmeticError, AssertionError, LookupError, RuntimeError, ValueError) as exc:
+        stats = PlanStats(time.perf_counter() - t0, extra={"error": repr(exc)})
+        res = PlanResult.failure(PlannerStatus.NO_PATH, f"planner raised {exc!r}", stats)
+    return Run(res, time.process_time() - c0)
+
+
+def run_interleaved(jobs: dict[str, Job], problem: PlanningProblem,
+                    seeds: int) -> dict[str, list[Run]]:
+    """One untimed warm-up per job (numba compilation, imports), then seed by seed every job
+    in turn, so a change of machine load hits all planners alike (paired runs)."""
+    for job in jobs.values():
+        solve_once(job, problem, seeds)
+    out: dict[str, list[Run]] = {key: [] for key in jobs}
+    for seed in range(seeds):
+        for key, job in jobs.items():
+            out[key].append(solve_once(job, problem, seed))
+    return out
 
 
 def _fly(path: np.ndarray, checker: ValidityChecker) -> dict:
@@ -113,8 +140,9 @@ def _fly(path: np.ndarray, checker: ValidityChecker) -> dict:
             "mean_power_w": f.mean_power_w, "max_tracking_error_m": f.max_tracking_error_m}
 
 
-def table_row(name: str, results: list[PlanResult], checker: ValidityChecker,
-              energy: bool, deterministic: bool) -> dict:
+def table_row(name: str, runs: list[Run], checker: ValidityChecker, energy: bool,
+              deterministic: bool) -> dict:
+    results = [r.result for r in runs]
     ok = [r for r in results if r.solved and checker.path_valid(r.path_ned_m)]
     row = {
         "planner": name, "label": LABELS.get(name, "OMPL RRT*"), "runs": len(results),
@@ -122,6 +150,7 @@ def table_row(name: str, results: list[PlanResult], checker: ValidityChecker,
         "statuses": sorted({r.status.value for r in results}),
         "errors": sorted({r.stats.extra["error"] for r in results if "error" in r.stats.extra}),
         "time_s": _pct([r.stats.time_s for r in results]),
+        "cpu_s": _pct([r.cpu_s for r in runs]),
         "path_length_m": _pct([r.cost_m for r in ok]),
         "nodes": _pct([float(r.stats.nodes) for r in results]),
     }
@@ -138,19 +167,23 @@ def table_row(name: str, results: list[PlanResult], checker: ValidityChecker,
     return row
 
 
-def normalise(rows: list[dict]) -> None:
-    """Add energy_norm and time_ratio (median / RRT*'s median) in place."""
+def normalise(rows: list[dict], runs: dict[str, list[Run]]) -> None:
+    """Add, in place: energy_norm (median energy / RRT*'s median energy, the paper's
+    normalisation) and cpu_ratio_to_rrt (median over seeds of CPU time / RRT*'s CPU time on
+    the same seed, a paired ratio)."""
     ref = next((r for r in rows if r["planner"] == "rrt"), None)
+    if ref is None:
+        return
+    ref_cpu = np.array([r.cpu_s for r in runs["rrt"]])
     for r in rows:
-        if ref is None:
-            break
-        r["time_ratio_to_rrt"] = r["time_s"]["median"] / ref["time_s"]["median"]
+        cpu = np.array([x.cpu_s for x in runs[r["planner"]]])
+        r["cpu_ratio_to_rrt"] = float(np.median(cpu / ref_cpu))
         if "energy_j" in r and "energy_j" in ref:
             r["energy_norm"] = r["energy_j"]["median"] / ref["energy_j"]["median"]
 
 
 def orderings(rows: list[dict]) -> dict:
-    keys = {"time": lambda r: r["time_s"]["median"],
+    keys = {"time": lambda r: r["cpu_s"]["median"],
             "path_length": lambda r: r["path_length_m"]["median"],
             "energy": lambda r: r.get("energy_norm")}
     out = {}
@@ -162,25 +195,30 @@ def orderings(rows: list[dict]) -> dict:
     return {"measured": out, "paper": paper}
 
 
+def _sweep_point(tag: str, value: float, row: dict) -> dict:
+    return {tag: value, "time_s": row["time_s"]["median"], "cpu_s": row["cpu_s"]["median"],
+            "path_length_m": row["path_length_m"]["median"],
+            "success_rate": row["success_rate"], "errors": row["errors"]}
+
+
 def sweep(problem: PlanningProblem, checker: ValidityChecker, iterations: list[int],
           seeds: int, resolutions: list[float]) -> dict[str, list[dict]]:
-    out: dict[str, list[dict]] = {}
-    for name in ("rrt", "mrrt"):
-        out[name] = []
-        for it in iterations:
-            res = run_planner(name, problem, seeds, checker, iterations=it)
-            row = table_row(name, res, checker, energy=False, deterministic=False)
-            out[name].append({"iterations": it, "time_s": row["time_s"]["median"],
-                              "path_length_m": row["path_length_m"]["median"],
-                              "success_rate": row["success_rate"], "errors": row["errors"]})
-    for name in ("astar", "astar-smooth"):
-        out[name] = []
-        for res_m in resolutions:
-            res = run_planner(name, problem, 3, checker, resolution_m=res_m)
-            row = table_row(name, res, checker, energy=False, deterministic=True)
-            out[name].append({"resolution_m": res_m, "time_s": row["time_s"]["median"],
-                              "path_length_m": row["path_length_m"]["median"],
-                              "success_rate": row["success_rate"], "errors": row["errors"]})
+    """RRT*/M-RRT* over iteration counts (paired per seed), A*/A*+smoothing over voxel
+    sizes (3 runs each: they are deterministic)."""
+    out: dict[str, list[dict]] = {"rrt": [], "mrrt": [], "astar": [], "astar-smooth": []}
+    for it in iterations:
+        runs = run_interleaved({n: (n, {"iterations": it}) for n in ("rrt", "mrrt")}, problem,
+                               seeds)
+        for n in ("rrt", "mrrt"):
+            row = table_row(n, runs[n], checker, energy=False, deterministic=False)
+            out[n].append(_sweep_point("iterations", it, row))
+    for res_m in resolutions:
+        runs = run_interleaved({n: (n, {"resolution_m": res_m}) for n in ("astar",
+                                                                         "astar-smooth")},
+                               problem, 3)
+        for n in ("astar", "astar-smooth"):
+            row = table_row(n, runs[n], checker, energy=False, deterministic=True)
+            out[n].append(_sweep_point("resolution_m", res_m, row))
     return out
 
 
@@ -210,12 +248,13 @@ def _figures(png_dir: Path, problem: PlanningProblem, rows: list[dict], sweeps: 
     series = {}
     for name, pts in sweeps.items():
         tag = "iterations" if name in ("rrt", "mrrt") else "resolution_m"
-        series[LABELS[name]] = [(p["time_s"], p["path_length_m"],
+        series[LABELS[name]] = [(p["cpu_s"], p["path_length_m"],
                                  f"{p[tag]:g}" + ("" if tag == "iterations" else " m"))
                                 for p in pts if p["path_length_m"] is not None]
     files.append(plot_tradeoff(png_dir / "global_tradeoff.png", series,
-                               title="Planning time vs path length (medians)",
-                               straight_line_m=problem.straight_line_m))
+                               title="Planning CPU time vs path length (medians)",
+                               straight_line_m=problem.straight_line_m,
+                               xlabel="planning CPU time, median (s, log)"))
     return [str(f) for f in files]
 
 
@@ -223,27 +262,28 @@ def run(args: argparse.Namespace) -> int:
     problem = paper_problem()
     checker = ValidityChecker(problem.world, problem.clearance_m)
     energy = not args.no_energy
-    rows, samples, notes = [], {}, {}
+    notes: dict[str, str] = {}
+    jobs: dict[str, Job] = {}
     for name in TABLE_PLANNERS:
-        params = {"iterations": args.iterations} if name in ("rrt", "mrrt") else {}
         try:
-            results = run_planner(name, problem, args.seeds, checker, **params)
-        except (ImportError, AttributeError) as exc:  # a planner module not merged yet
+            planner_class(name)
+        except ImportError as exc:  # a planner module not merged yet
             notes[name] = f"unavailable: {exc}"
             continue
-        rows.append(table_row(name, results, checker, energy, name.startswith("astar")))
-        if results[0].solved:
-            samples[LABELS[name]] = results[0].path_ned_m
+        jobs[name] = (name, {"iterations": args.iterations} if name in ("rrt", "mrrt") else {})
     reason = "skipped (--no-ompl)" if args.no_ompl else ompl_available()
     if reason is None:
         seed_ompl(1)
-        results = run_planner("ompl-rrt", problem, args.seeds, checker,
-                              iterations=args.iterations, step_m=1.0, goal_bias=0.05,
-                              goal_connect_m=1.0)
-        rows.append(table_row("ompl-rrt", results, checker, energy, False))
+        jobs["ompl-rrt"] = ("ompl-rrt", {"iterations": args.iterations, "step_m": 1.0,
+                                         "goal_bias": 0.05, "goal_connect_m": 1.0})
     else:
         notes["ompl-rrt"] = reason
-    normalise(rows)
+    runs = run_interleaved(jobs, problem, args.seeds)
+    rows = [table_row(key, runs[key], checker, energy, key.startswith("astar"))
+            for key in jobs]
+    samples = {LABELS[k]: runs[k][0].result.path_ned_m for k in jobs
+               if k in LABELS and runs[k][0].result.solved}
+    normalise(rows, runs)
     iters = [int(x) for x in args.sweep.split(",") if x.strip()]
     resolutions = [float(x) for x in args.astar_resolutions.split(",") if x.strip()]
     sweeps = sweep(problem, checker, iters, args.sweep_seeds, resolutions) if iters else {}

@@ -14,12 +14,13 @@ import numpy as np
 def plot_table1(out_png: Path, rows: list[dict], paper: dict[str, dict]) -> Path:
     """Three panels (planning time, log; path length; energy / RRT*), ours vs the paper's.
 
-    Our bars carry p99 whiskers (time) and min–max whiskers (length) over the seeds."""
+    Our bars carry p99 whiskers (CPU time) and min–max whiskers (length) over the
+    seeds."""
     labels = [r["label"] for r in rows]
     x = np.arange(len(rows))
     w = 0.38
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.5))
-    panels = (("time_s", "time_s", "planning time (s, log)"),
+    panels = (("cpu_s", "time_s", "planning time (s, log; ours: CPU)"),
               ("path_length_m", "path_length_m", "path length (m)"),
               ("energy_norm", "energy_norm", "energy (RRT* = 1)"))
     for ax, (ours_key, paper_key, title) in zip(axes, panels, strict=True):
@@ -28,8 +29,8 @@ def plot_table1(out_png: Path, rows: list[dict], paper: dict[str, dict]) -> Path
             v = r.get(ours_key)
             if isinstance(v, dict):
                 med = v["median"]
-                top = v["p99"] if ours_key == "time_s" else v["max"]
-                bottom = med if ours_key == "time_s" else v["min"]
+                top = v["p99"] if ours_key == "cpu_s" else v["max"]
+                bottom = med if ours_key == "cpu_s" else v["min"]
             else:
                 med, top, bottom = v, v, v
             ours.append(np.nan if med is None else med)
@@ -46,7 +47,7 @@ def plot_table1(out_png: Path, rows: list[dict], paper: dict[str, dict]) -> Path
         for xi, v in zip(x, theirs, strict=True):
             if np.isfinite(v):
                 ax.annotate(f"{v:.3g}", (xi + w / 2, v), ha="center", va="bottom", fontsize=7)
-        if ours_key == "time_s":
+        if ours_key == "cpu_s":
             ax.set_yscale("log")
         ax.set_xticks(x, labels, rotation=20, fontsize=8)
         ax.set_title(title)

@@ -116,7 +116,8 @@ def plot_plan(out_png: Path, world: World, start_ned_m: np.ndarray, goal_ned_m: 
 
 
 def plot_tradeoff(out_png: Path, series: Mapping[str, Sequence[tuple[float, float, str]]],
-                  title: str = "", straight_line_m: float | None = None) -> Path:
+                  title: str = "", straight_line_m: float | None = None,
+                  xlabel: str = "planning time, median (s, log)") -> Path:
     """Fig 9-style plot: per planner, points (planning time s, path length m, label).
 
     Points of one planner are joined in the given order (e.g. increasing iterations).
@@ -136,7 +137,7 @@ def plot_tradeoff(out_png: Path, series: Mapping[str, Sequence[tuple[float, floa
     if straight_line_m is not None:
         ax.axhline(straight_line_m, color="0.5", ls="--", lw=1, label="straight line")
     ax.set_xscale("log")
-    ax.set(xlabel="planning time, median (s, log)", ylabel="path length, median (m)",
+    ax.set(xlabel=xlabel, ylabel="path length, median (m)",
            title=title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
