@@ -68,11 +68,15 @@ class VehicleProcess:
         return json.loads(self.stats_path.read_text())
 
 
-def start_process(args: list[str], module: str | None = "sim_vehicle.cli") -> subprocess.Popen:
-    """``python -m module args`` (or ``python args`` for a script when module is None)."""
+def start_process(args: list[str], module: str | None = "sim_vehicle.cli",
+                  console: bool = False, cwd: Path | None = None) -> subprocess.Popen:
+    """``python -m module args`` (or ``python args`` for a script when module is None).
+
+    ``console``: stdin is a pipe and stderr joins stdout (for MAVProxy's console)."""
     prefix = [sys.executable] if module is None else [sys.executable, "-m", module]
-    return subprocess.Popen([*prefix, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    return subprocess.Popen([*prefix, *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT if console else subprocess.PIPE,
+                            stdin=subprocess.PIPE if console else None, text=True, cwd=cwd)
 
 
 @pytest.fixture
@@ -201,24 +205,26 @@ class MavClient:
 
 @pytest.fixture
 def spawn() -> Iterator[Callable[..., subprocess.Popen]]:
-    """Factory: spawn(args, module=...) starts a process (no ready wait); stopped by PID."""
-    procs: list[subprocess.Popen] = []
+    """Factory: spawn(args, module=, console=, stop_signal=, cwd=) starts a process (no
+    ready wait); the finaliser stops it by PID (stop_signal, SIGKILL after 10 s)."""
+    procs: list[tuple[subprocess.Popen, int]] = []
 
-    def start(args: list[str], module: str | None = "sim_vehicle.cli") -> subprocess.Popen:
-        proc = start_process(args, module)
-        procs.append(proc)
+    def start(args: list[str], module: str | None = "sim_vehicle.cli", console: bool = False,
+              stop_signal: int = signal.SIGTERM, cwd: Path | None = None) -> subprocess.Popen:
+        proc = start_process(args, module, console, cwd)
+        procs.append((proc, stop_signal))
         return proc
 
     yield start
-    for proc in procs:
+    for proc, stop_signal in procs:
         if proc.poll() is None:
-            os.kill(proc.pid, signal.SIGTERM)
+            os.kill(proc.pid, stop_signal)
             try:
                 proc.wait(10)
             except subprocess.TimeoutExpired:
                 os.kill(proc.pid, signal.SIGKILL)
                 proc.wait()
-        for stream in (proc.stdout, proc.stderr):
+        for stream in (proc.stdin, proc.stdout, proc.stderr):
             if stream:
                 stream.close()
 

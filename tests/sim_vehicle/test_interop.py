@@ -145,36 +145,24 @@ class _Console:
                 self.lines += done
 
 
-def test_mavproxy_reads_mode_and_arm_state(vehicle, tmp_path: Path):
+def test_mavproxy_reads_mode_and_arm_state(vehicle, spawn, tmp_path: Path):
     port, out_port = _free_udp_port(), _free_udp_port()
     vehicle("--bind-port", "0", "--peer-port", str(port))
     mavproxy = Path(sys.executable).with_name("mavproxy.py")
-    proc = subprocess.Popen(
-        [sys.executable, str(mavproxy), f"--master=udpin:127.0.0.1:{port}",
-         f"--out=udpout:127.0.0.1:{out_port}", "--no-state",
-         "--default-modules=link,output,mode,arm,cmdlong,signing"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        cwd=tmp_path)
-    try:
-        console = _Console(proc)
-        assert console.wait_for("Detected vehicle 1:1", 15.0) is not None
-        assert console.wait_for("Mode LOITER", 5.0) is not None  # PX4 AUTO.LOITER (Hold)
-        console.send("arm throttle")
-        assert console.wait_for("COMPONENT_ARM_DISARM: ACCEPTED", 5.0) is not None
-        assert console.wait_for("ARMED", 5.0) is not None
-        # MAVProxy's "mode OFFBOARD" does not work against PX4 in 1.8.75; the raw command does.
-        console.send("long DO_SET_MODE 1 3 0")
-        assert console.wait_for("DO_SET_MODE: ACCEPTED", 5.0) is not None
-        assert console.wait_for("Mode POSCTL", 5.0) is not None
-        console.send("disarm")
-        assert console.wait_for("DISARMED", 5.0) is not None
-    finally:
-        if proc.poll() is None:
-            os.kill(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.kill(proc.pid, signal.SIGKILL)
-                proc.wait()
-        for stream in (proc.stdin, proc.stdout):
-            stream.close()
+    proc = spawn([str(mavproxy), f"--master=udpin:127.0.0.1:{port}",
+                  f"--out=udpout:127.0.0.1:{out_port}", "--no-state",
+                  "--default-modules=link,output,mode,arm,cmdlong,signing"],
+                 module=None, console=True, stop_signal=signal.SIGINT,
+                 cwd=tmp_path)  # MAVProxy writes its files into the working directory
+    console = _Console(proc)
+    assert console.wait_for("Detected vehicle 1:1", 15.0) is not None
+    assert console.wait_for("Mode LOITER", 5.0) is not None  # PX4 AUTO.LOITER (Hold)
+    console.send("arm throttle")
+    assert console.wait_for("COMPONENT_ARM_DISARM: ACCEPTED", 5.0) is not None
+    assert console.wait_for("ARMED", 5.0) is not None
+    # MAVProxy's "mode OFFBOARD" does not work against PX4 in 1.8.75; the raw command does.
+    console.send("long DO_SET_MODE 1 3 0")
+    assert console.wait_for("DO_SET_MODE: ACCEPTED", 5.0) is not None
+    assert console.wait_for("Mode POSCTL", 5.0) is not None
+    console.send("disarm")
+    assert console.wait_for("DISARMED", 5.0) is not None
