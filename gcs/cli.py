@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "monitor": ("gcs.commands.monitor", "live table of the vehicles on MAVLink links"),
     "plan-mission": ("gcs.commands.plan_mission", "plan + verify all vehicles' whole mission"),
     "worker": ("gcs.commands.worker", "local-planning worker (MPC + APF) for some vehicles"),
+    "router": ("gcs.commands.router", "Zenoh router for the swarm bus across machines"),
 }
 
 # `gcs bench NAME` -> (module, one-line help). Benchmarks print JSON on stdout.

@@ -103,16 +103,40 @@ class PotentialField:
         v_dir = np.where(inside[:, None], closest - pos, pos - closest)
         return repulsion(v_dir, p.obstacle_intensity, p.obstacle_range_m, p.form).sum(axis=0)
 
-    def evaluate(self, pos_ned_m: np.ndarray, goal_ned_m: np.ndarray,
-                 moving_shapes: list[Shape], neighbour_pos_ned_m: np.ndarray) -> FieldTerms:
-        """The field at ``pos_ned_m`` (3,) with the goal / slot ``goal_ned_m`` (3,),
-        the moving obstacles' shapes now, and neighbour positions (M, 3)."""
+    def moving_term(self, pos: np.ndarray, moving: list) -> np.ndarray:
+        """Repulsion from observed moving obstacles (``ObstacleObservation``): spheres
+        vectorised (closest point c + r·unit(p − c)), cylinders through their shape."""
+        p = self.params
+        spheres = [o for o in moving if o.height_m is None]
+        out = np.zeros(3)
+        if spheres:
+            c = np.array([o.pos_ned_m for o in spheres], float)
+            r = np.array([o.radius_m for o in spheres], float)
+            d = pos - c
+            length = np.sqrt(np.einsum("mi,mi->m", d, d))
+            unit = np.where(length[:, None] > 0, d / np.where(length > 0, length, 1.0)[:, None],
+                            np.array([1.0, 0.0, 0.0]))
+            # V_dir = p − closest outside, closest − p inside: both unit·|dist to surface|.
+            v_dir = unit * np.abs(length - r)[:, None]
+            out += repulsion(v_dir, p.obstacle_intensity, p.obstacle_range_m, p.form).sum(axis=0)
+        cylinders = [shape_of(o.pos_ned_m, o.radius_m, o.height_m) for o in moving
+                     if o.height_m is not None]
+        return out + self.obstacle_term(pos, cylinders)
+
+    def evaluate(self, pos_ned_m: np.ndarray, goal_ned_m: np.ndarray, moving: list,
+                 neighbour_pos_ned_m: np.ndarray) -> FieldTerms:
+        """The field at ``pos_ned_m`` (3,) with the goal / slot ``goal_ned_m`` (3,), the
+        moving obstacles as observed now (``ObstacleObservation``, or shapes), and neighbour
+        positions (M, 3)."""
         p = self.params
         pos = np.asarray(pos_ned_m, float)
         zero = np.zeros(3)
         if not p.enabled:
             return FieldTerms(zero, zero, zero, zero)
-        obstacle = self.obstacle_term(pos, self._near_static(pos) + list(moving_shapes))
+        shapes = [m for m in moving if hasattr(m, "closest_point")]
+        observed = [m for m in moving if not hasattr(m, "closest_point")]
+        obstacle = (self.obstacle_term(pos, self._near_static(pos) + shapes)
+                    + self.moving_term(pos, observed))
         nb = np.asarray(neighbour_pos_ned_m, float).reshape(-1, 3)
         vehicle = cohesion = zero
         offset_from_slot = float(np.linalg.norm(np.asarray(goal_ned_m, float) - pos))

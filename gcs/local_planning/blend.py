@@ -22,12 +22,13 @@ defaults) — the field shifts the vehicle, the MPC keeps it near its path. With
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 
 import numpy as np
 
-from gcs.local_planning.apf import FieldTerms, PotentialField, shape_of
+from gcs.local_planning.apf import FieldTerms, PotentialField
 from gcs.local_planning.mpc import LocalPlan, MpcProblem, MpcSolver
 from gcs.local_planning.params import ApfParams, MpcParams
 from gcs.local_planning.planes import (
@@ -56,8 +57,10 @@ def clip_bias(mpc: MpcParams, apf: ApfParams, acc_ned_m_s2: np.ndarray) -> np.nd
     return out
 
 
-def _finite(*arrays: np.ndarray) -> bool:
-    return all(bool(np.all(np.isfinite(np.asarray(a, float)))) for a in arrays)
+def _finite_obstacle(o: ObstacleObservation) -> bool:
+    """All of the observation's numbers finite (a NaN or ±inf anywhere makes the sum so)."""
+    total = float(np.sum(o.pos_ned_m)) + float(np.sum(o.vel_ned_m_s)) + float(o.radius_m)
+    return math.isfinite(total) and (o.height_m is None or math.isfinite(o.height_m))
 
 
 class LocalPlanner:
@@ -76,6 +79,7 @@ class LocalPlanner:
         self._t_rel = self.mpc_params.dt_s * np.arange(n + 1)
         self.last_field: FieldTerms | None = None
         self.last_problem: MpcProblem | None = None  # the QP data of the last step (replayable)
+        self._plane_keys: np.ndarray | None = None  # who held each plane slot last step
 
     def step(self, t_s: float, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
              reference: Trajectory, obstacles: list[ObstacleObservation] = (),
@@ -90,32 +94,47 @@ class LocalPlanner:
         p = self.mpc_params
         times = t_s + self._t_rel
         ref = sample_many(reference, times)
-        obs = [o for o in obstacles if _finite(o.pos_ned_m, o.vel_ned_m_s, o.radius_m)]
+        obs = [o for o in obstacles if _finite_obstacle(o)]
         table = (neighbours if isinstance(neighbours, NeighbourTable) else
                  NeighbourTable.build(list(neighbours), t_s, p.dt_s, p.horizon_steps))
         table = table.without(self.vehicle_id)
         p_pred = self._predicted_positions(times[1:], ref.pos_ned_m[1:])
         planes = build_planes(p_pred, t_s, p.dt_s, obs, table, self.spec, p.obstacle_margin_m,
                               p.neighbour_margin_m, p.max_planes_per_step, p.plane_range_m,
-                              self.vehicle_id)
+                              self.vehicle_id, self._plane_keys)
+        self._plane_keys = planes.keys
         t1 = time.perf_counter()
         bias = np.zeros(3)
-        pos = np.asarray(pos_ned_m, float)
-        if self.apf_params.enabled and _finite(pos):
-            shapes = [shape_of(o.pos_ned_m, o.radius_m, o.height_m) for o in obs]
-            self.last_field = self.field.evaluate(pos, ref.pos_ned_m[0], shapes,
-                                                  table.pos_ned_m)
+        pos = np.array(pos_ned_m, float)  # copies: the caller may update its state in place
+        vel = np.array(vel_ned_m_s, float)
+        if self.apf_params.enabled and math.isfinite(float(np.sum(pos))):
+            self.last_field = self.field.evaluate(pos, ref.pos_ned_m[0], obs, table.pos_ned_m)
             bias = clip_bias(p, self.apf_params, self.last_field.total)
         t2 = time.perf_counter()
-        self.last_problem = MpcProblem(t_s, pos, np.asarray(vel_ned_m_s, float), ref.pos_ned_m,
-                                       ref.vel_ned_m_s, planes, bias)
+        self.last_problem = MpcProblem(t_s, pos, vel, ref.pos_ned_m, ref.vel_ned_m_s, planes,
+                                       bias)
         plan = self.solver.solve(self.last_problem)
         stats = replace(plan.stats, build_s=plan.stats.build_s + (t1 - t0), apf_s=t2 - t1)
         return replace(plan, stats=stats)
 
     def _predicted_positions(self, times: np.ndarray, ref_pos: np.ndarray) -> np.ndarray:
-        """Where the vehicle will be at steps 1..N: the previous plan, else the reference."""
+        """Where the vehicle will be at steps 1..N: the previous plan, else the reference.
+
+        The previous plan sits on its own uniform grid t_0 + k·dt, so this interpolates
+        linearly between its samples (exact at whole-step shifts; the planes only need a
+        linearisation point) and continues at the last velocity past its end.
+        """
         last = self.solver.last_plan
         if last is None or last.expired(float(times[0])):
             return ref_pos
-        return sample_many(last, times, extrapolate=True).pos_ned_m
+        dt = self.mpc_params.dt_s
+        f = (times - last.t_start_s) / dt
+        n = len(last.t_s) - 1
+        i = np.minimum(f.astype(np.int64), n - 1)
+        w = (f - i)[:, None]
+        pos = last.pos_ned_m
+        out = pos[i] * (1.0 - w) + pos[i + 1] * w
+        late = f > n
+        if late.any():
+            out[late] = pos[-1] + last.vel_ned_m_s[-1] * ((f[late] - n) * dt)[:, None]
+        return out

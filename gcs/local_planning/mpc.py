@@ -30,6 +30,7 @@ from gcs.local_planning.qp import (
     LinearCost,
     build_matrices,
     clip_acceleration,
+    slack_scale,
 )
 from gcs.local_planning.reference import sample_many
 from gcs.model.trajectory import Trajectory
@@ -38,9 +39,11 @@ from gcs.model.trajectory import Trajectory
 SANE_SPEED_M_S = 100.0
 SANE_POSITION_M = 1.0e5
 # An iterate that hit max_iter is still used (status INACCURATE) if, rolled out through the
-# model with its accelerations projected into the bounds, it violates no active plane by more.
+# model with its accelerations projected into the bounds, it violates no active plane by more
+# than this beyond its own slack (the violation it admits to and pays for).
 MAX_ITER_PLANE_TOLERANCE_M = 0.02
-_SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+_SOLVED = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
+_MAX_ITER = int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
 # Fixed OSQP settings (tolerances and the iteration bound come from MpcParams).
 OSQP_SETTINGS: dict[str, object] = {
     "warm_starting": True,
@@ -103,6 +106,48 @@ class MpcProblem:
     bias_ned_m_s2: np.ndarray  # (3,) APF bias (zeros when off)
 
 
+class OsqpCore:
+    """OSQP through its extension object: the Python wrapper's per-call bookkeeping (an
+    info namespace, ±∞ clipping through an importlib lookup) cost more than a warm solve's
+    iterations here. Semantics are the wrapper's (osqp 1.x); l/u are clipped to OSQP_INFTY."""
+
+    def __init__(self, p_mat, q, a_mat, lo, hi, **settings) -> None:
+        self._wrapper = osqp.OSQP()
+        self._wrapper.setup(p_mat, q, a_mat, lo, hi, **settings)
+        self._core = self._wrapper._solver  # the ext OSQPSolver
+        self._inf = float(self._wrapper.constant("OSQP_INFTY"))
+
+    def update(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+               ax: np.ndarray | None) -> None:
+        self._core.update_data_vec(q=q, l=np.maximum(lo, -self._inf),
+                                   u=np.minimum(hi, self._inf))
+        if ax is not None:
+            self._core.update_data_mat(P_x=None, P_i=None, A_x=ax, A_i=None)
+
+    def warm_start(self, x: np.ndarray | None = None, y: np.ndarray | None = None) -> None:
+        self._core.warm_start(x, y)
+
+    def solve(self) -> tuple[int, int, str, np.ndarray | None]:
+        """(status value, iterations, status text, primal solution)."""
+        self._core.solve()
+        info = self._core.info
+        return int(info.status_val), int(info.iter), str(info.status), self._core.solution.x
+
+
+@dataclass(frozen=True)
+class QpRecord:
+    """The QP one step actually solved (for replaying through peer solvers)."""
+
+    problem: MpcProblem
+    x0: np.ndarray  # (6,)
+    normals: np.ndarray  # (N, P, 3) in the matrix
+    offsets: np.ndarray  # (N, P) used
+    active: np.ndarray  # (N, P)
+    lower: np.ndarray  # (n_row,) l
+    upper: np.ndarray  # (n_row,) u
+    first_acc: np.ndarray  # (3,) the QP's a*_0 (before the APF bias)
+
+
 class MpcSolver:
     """One vehicle's OSQP instance with fixed sparsity (set up in the constructor)."""
 
@@ -119,13 +164,16 @@ class MpcSolver:
         no_planes = np.zeros((self.layout.steps, self.layout.planes))
         lo, hi = self._bounds.update(np.zeros(NX), no_planes, no_planes.astype(bool))
         g = self._cost.update(np.zeros((self.layout.steps + 1, NX)))
-        self._solver = osqp.OSQP()
-        self._solver.setup(self.mats.hessian, g, self.mats.constraints, lo, hi,
-                           eps_abs=params.eps_abs, eps_rel=params.eps_rel,
-                           max_iter=params.max_iter, **OSQP_SETTINGS)
+        self._solver = OsqpCore(self.mats.hessian, g, self.mats.constraints, lo, hi,
+                                eps_abs=params.eps_abs, eps_rel=params.eps_rel,
+                                max_iter=params.max_iter, **OSQP_SETTINGS)
+        self.record = False  # keep a QpRecord of every solve in ``last_qp`` (benchmarks)
+        self.last_qp: QpRecord | None = None
         self._last: Trajectory | None = None
         self._last_z: np.ndarray | None = None
+        self._cold: np.ndarray | None = None
         self._times = params.dt_s * np.arange(self.layout.steps + 1)
+        self._lever = params.dt_s**2 * (np.arange(1, self.layout.steps + 1) - 0.5)
 
     @property
     def last_plan(self) -> Trajectory | None:
@@ -146,35 +194,37 @@ class MpcSolver:
         active = planes.active & np.isfinite(planes.offsets) & np.all(
             np.isfinite(planes.normals), axis=-1)
         g = self._cost.update(ref)
+        if self._last_z is None:
+            self._cold = np.concatenate([ref.ravel(), np.zeros(lay.n_var - ref.size)])
         offsets, matrix_updated = self._place_normals(planes, active)
         lo, hi = self._bounds.update(x0, offsets, active)
         t1 = time.perf_counter()
-        if matrix_updated:
-            self._solver.update(q=g, l=lo, u=hi, Ax=self._ax)
-        else:
-            self._solver.update(q=g, l=lo, u=hi)
+        self._solver.update(g, lo, hi, self._ax if matrix_updated else None)
         self._warm_start(problem.t_s)
-        result = self._solver.solve(raise_error=False)
+        status_val, iterations, status_text, z = self._solver.solve()
         t2 = time.perf_counter()
-        status_val = result.info.status_val
-        z = result.x
         finite = z is not None and bool(np.all(np.isfinite(z)))
         acc = (clip_acceleration(self.params, z[lay.u0:lay.s0].reshape(lay.steps, NU))
                if finite else None)
         ok = finite and (status_val in _SOLVED or (
-            status_val == osqp.SolverStatus.OSQP_MAX_ITER_REACHED
-            and self._plane_margin(x0, acc, offsets, active) >= -MAX_ITER_PLANE_TOLERANCE_M))
+            status_val == _MAX_ITER
+            and (not active.any() or float(np.min(self._plane_margins(x0, acc, offsets)[active]))
+                 >= -MAX_ITER_PLANE_TOLERANCE_M - max(0.0, float(np.max(
+                     z[lay.s0:])) / slack_scale(self.params)))))
         if not ok:
             return self._fallback(problem, PlanStatus.BRAKING_SOLVER_FAILED, t0,
-                                  result.info.status, iterations=int(result.info.iter),
+                                  status_text, iterations=iterations,
                                   x0=x0, solve_s=t2 - t1)
         self._last_z = z.copy()
+        if self.record:
+            self.last_qp = QpRecord(problem, x0, self._normals.copy(), offsets.copy(),
+                                    active.copy(), lo.copy(), hi.copy(), acc[0].copy())
         acc, bias_fraction = self._add_bias(x0, acc, bias, offsets, active)
         traj = self._trajectory(problem.t_s, x0, acc)
-        slack = z[lay.s0:]
-        status = (PlanStatus.OPTIMAL if status_val == osqp.SolverStatus.OSQP_SOLVED
+        slack = z[lay.s0:] / slack_scale(self.params)
+        status = (PlanStatus.OPTIMAL if status_val == _SOLVED[0]
                   else PlanStatus.INACCURATE)
-        stats = SolveStats(result.info.status, int(result.info.iter), t1 - t0, t2 - t1,
+        stats = SolveStats(status_text, iterations, t1 - t0, t2 - t1,
                            matrix_updated, int(active.sum()),
                            float(max(0.0, np.max(np.where(active.any(axis=0), slack, 0.0)))),
                            bias_fraction=bias_fraction)
@@ -203,29 +253,38 @@ class MpcSolver:
     def _add_bias(self, x0: np.ndarray, acc: np.ndarray, bias: np.ndarray, offsets: np.ndarray,
                   active: np.ndarray) -> tuple[np.ndarray, float]:
         """a_0 ← clip(a*_0 + β·b) for the largest β in (1, ½, 0) that violates no active
-        plane more than the MPC's own solution does (see blend.py for the rationale)."""
-        if not np.any(bias):
+        plane more than the MPC's own solution does (see blend.py for the rationale).
+
+        Changing a_0 by δ moves p_k (k ≥ 1) by δ·dt²·(k − ½), so the margins follow without a
+        rollout: m_k(δ) = m_k + (n_k·δ)·dt²·(k − ½)."""
+        if not (bias[0] or bias[1] or bias[2]):
             return acc, 0.0
-        own = self._plane_margin(x0, acc, offsets, active)
+        if not active.any():
+            out = acc.copy()
+            out[0] = clip_acceleration(self.params, acc[0] + bias)
+            return out, 1.0
+        margin = self._plane_margins(x0, acc, offsets)
+        own = float(np.min(margin[active]))
         for beta in (1.0, 0.5):
-            biased = acc.copy()
-            biased[0] = clip_acceleration(self.params, acc[0] + beta * bias)
-            if self._plane_margin(x0, biased, offsets, active) >= min(own, 0.0) - 1e-6:
-                return biased, beta
+            a0 = clip_acceleration(self.params, acc[0] + beta * bias)
+            shift = (self._normals @ (a0 - acc[0])) * self._lever[:, None]
+            if float(np.min((margin + shift)[active])) >= min(own, 0.0) - 1e-6:
+                out = acc.copy()
+                out[0] = a0
+                return out, beta
         return acc, 0.0
 
-    def _plane_margin(self, x0: np.ndarray, acc: np.ndarray, offsets: np.ndarray,
-                      active: np.ndarray) -> float:
-        """Smallest n·p_k − b over the active planes for the rollout of ``acc`` (inf if none)."""
-        if not active.any():
-            return float("inf")
+    def _plane_margins(self, x0: np.ndarray, acc: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        """(N, P) n·p_k − b for the rollout of ``acc`` (matrix normals)."""
         pos = self.model.rollout(x0, acc)[1:, POS]
-        margin = np.einsum("kpi,ki->kp", self._normals, pos) - offsets
-        return float(np.min(np.where(active, margin, np.inf)))
+        return np.einsum("kpi,ki->kp", self._normals, pos) - offsets
 
     def _warm_start(self, t_s: float) -> None:
-        """Shift the previous primal solution by the elapsed whole steps."""
+        """Shift the previous primal solution by the elapsed whole steps; with none, start
+        from the reference (states) and zero inputs instead of OSQP's zero vector."""
         if self._last_z is None or self._last is None:
+            if self._cold is not None:
+                self._solver.warm_start(x=self._cold, y=np.zeros(self.layout.n_row))
             return
         lay = self.layout
         shift = round((t_s - self._last.t_start_s) / self.params.dt_s)

@@ -34,6 +34,13 @@ from gcs.model.trajectory import Trajectory
 from gcs.model.world import MovingObstacle
 
 _EPS = 1e-9
+NO_KEY = -1
+NEIGHBOUR_KEY_BASE = 1 << 32  # slot keys: obstacle i → i, neighbour id → base + id
+# A candidate that held a slot last step keeps it against newcomers less than this much
+# closer (metres of plane margin): ties between equidistant neighbours must not flip the
+# slot (and the matrix) every step.
+INCUMBENT_BONUS_M = 0.05
+NEIGHBOUR_SHORTLIST = 2  # neighbours considered for planes: this many × max_planes, nearest
 _FALLBACK_NORMAL = np.array([1.0, 0.0, 0.0])
 
 
@@ -79,13 +86,15 @@ class PlaneSet:
     anchors: np.ndarray  # (N, P, 3)
     clearances: np.ndarray  # (N, P)
     reusable: np.ndarray  # (N, P) bool
+    keys: np.ndarray  # (P,) which obstacle / neighbour holds each slot (NO_KEY = none)
 
     @classmethod
     def empty(cls, steps: int, max_planes: int) -> PlaneSet:
         normals = np.broadcast_to(_FALLBACK_NORMAL, (steps, max_planes, 3)).copy()
         zeros = np.zeros((steps, max_planes))
         no = np.zeros((steps, max_planes), bool)
-        return cls(normals, zeros, no, np.zeros((steps, max_planes, 3)), zeros.copy(), no.copy())
+        return cls(normals, zeros, no, np.zeros((steps, max_planes, 3)), zeros.copy(), no.copy(),
+                   np.full(max_planes, NO_KEY, dtype=np.int64))
 
     def margins(self, pos_ned_m: np.ndarray) -> np.ndarray:
         """(N, P) n·p_k − b for positions (N, 3); +inf on inactive slots. ≥ 0 = satisfied."""
@@ -95,7 +104,7 @@ class PlaneSet:
 
 def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit vectors along the last axis and a mask of the degenerate (zero) ones."""
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    n = np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
     bad = n[..., 0] < _EPS
     return np.where(bad[..., None], 0.0, v / np.where(n < _EPS, 1.0, n)), bad
 
@@ -265,26 +274,50 @@ class Candidates:
     anchors: np.ndarray  # (M, N, 3)
     clearances: np.ndarray  # (M, N)
     reusable: np.ndarray  # (M,) bool
+    keys: np.ndarray  # (M,) int64
 
 
-def select_planes(cand: Candidates, p_veh: np.ndarray, max_planes: int,
-                  range_m: float) -> PlaneSet:
-    """Keep the ``max_planes`` in-range candidates with the smallest worst-step margin."""
+def _assign_slots(chosen_keys: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """Slot of each chosen key: its previous slot if it had one, else the first free one."""
+    slots = np.full(len(chosen_keys), -1)
+    taken = np.zeros(len(previous), bool)
+    for i, key in enumerate(chosen_keys):  # ≤ P (a few) iterations
+        hit = np.nonzero(previous == key)[0]
+        if len(hit):
+            slots[i] = hit[0]
+            taken[hit[0]] = True
+    free = iter(np.nonzero(~taken)[0])
+    for i in np.nonzero(slots < 0)[0]:
+        slots[i] = next(free)
+    return slots
+
+
+def select_planes(cand: Candidates, p_veh: np.ndarray, max_planes: int, range_m: float,
+                  previous_keys: np.ndarray | None = None) -> PlaneSet:
+    """Keep the ``max_planes`` in-range candidates with the smallest worst-step margin.
+
+    Candidates that held a slot last time (``previous_keys``) keep the same slot, and win
+    near-ties (``INCUMBENT_BONUS_M``), so the matrix's normals stay put while nothing changes.
+    """
     steps = p_veh.shape[0]
     plane_set = PlaneSet.empty(steps, max_planes)
     if cand.normals.shape[0] == 0:
         return plane_set
+    previous = (np.full(max_planes, NO_KEY, dtype=np.int64) if previous_keys is None
+                else np.asarray(previous_keys))
     margin = (np.einsum("mki,ki->mk", cand.normals, p_veh) - cand.offsets).min(axis=1)
+    margin = margin - INCUMBENT_BONUS_M * np.isin(cand.keys, previous)
     score = np.where(cand.distance.min(axis=1) <= range_m, margin, np.inf)
     chosen = np.argsort(score, kind="stable")[:max_planes]
     chosen = chosen[np.isfinite(score[chosen])]
-    c = len(chosen)
-    plane_set.normals[:, :c] = np.swapaxes(cand.normals[chosen], 0, 1)
-    plane_set.offsets[:, :c] = cand.offsets[chosen].T
-    plane_set.active[:, :c] = True
-    plane_set.anchors[:, :c] = np.swapaxes(cand.anchors[chosen], 0, 1)
-    plane_set.clearances[:, :c] = cand.clearances[chosen].T
-    plane_set.reusable[:, :c] = cand.reusable[chosen]
+    slots = _assign_slots(cand.keys[chosen], previous)
+    plane_set.normals[:, slots] = np.swapaxes(cand.normals[chosen], 0, 1)
+    plane_set.offsets[:, slots] = cand.offsets[chosen].T
+    plane_set.active[:, slots] = True
+    plane_set.anchors[:, slots] = np.swapaxes(cand.anchors[chosen], 0, 1)
+    plane_set.clearances[:, slots] = cand.clearances[chosen].T
+    plane_set.reusable[:, slots] = cand.reusable[chosen]
+    plane_set.keys[slots] = cand.keys[chosen]
     return plane_set
 
 
@@ -292,7 +325,8 @@ def build_planes(p_veh: np.ndarray, t_now_s: float, dt_s: float,
                  obstacles: list[ObstacleObservation],
                  neighbours: list[NeighbourObservation] | NeighbourTable,
                  spec: SeparationSpec, obstacle_margin_m: float, neighbour_margin_m: float,
-                 max_planes: int, range_m: float, own_id: int | None = None) -> PlaneSet:
+                 max_planes: int, range_m: float, own_id: int | None = None,
+                 previous_keys: np.ndarray | None = None) -> PlaneSet:
     """All planes for predicted steps k = 1..N, given predicted vehicle positions (N, 3).
 
     ``neighbours`` may be a prebuilt :class:`NeighbourTable` for the same t and steps.
@@ -313,19 +347,28 @@ def build_planes(p_veh: np.ndarray, t_now_s: float, dt_s: float,
         # Range from the solid's surface: n·(p − closest point) = plane margin + clearance.
         dist = np.einsum("mki,ki->mk", n, p_veh) - b + clearance
         clear = np.broadcast_to((radius + clearance)[:, None], b.shape)
-        parts.append(Candidates(n, b, dist, centre, clear, ~np.isfinite(height)))
+        parts.append(Candidates(n, b, dist, centre, clear, ~np.isfinite(height),
+                                np.arange(len(obstacles), dtype=np.int64)))
     if len(table.ids):
         q = table.predicted_ned_m
-        n, b = neighbour_planes(p_veh, q, spec, neighbour_margin_m,
-                                tie_signs(own_id, table.ids))
+        diff = p_veh - q
+        dist = np.sqrt(np.einsum("mki,mki->mk", diff, diff))
+        # Only the NEIGHBOUR_SHORTLIST × max_planes closest (over the horizon) can win a slot
+        # in practice; building planes for all M neighbours is the costly part.
+        keep = max_planes * NEIGHBOUR_SHORTLIST
+        ids = table.ids
+        if len(ids) > keep:
+            near = np.argpartition(dist.min(axis=1), keep - 1)[:keep]
+            q, dist, ids = q[near], dist[near], ids[near]
+        n, b = neighbour_planes(p_veh, q, spec, neighbour_margin_m, tie_signs(own_id, ids))
         mid = 0.5 * (p_veh + q)
         half = b - np.einsum("mki,mki->mk", n, mid)
-        dist = np.sqrt(((p_veh - q) ** 2).sum(axis=-1))
-        parts.append(Candidates(n, b, dist, mid, half, np.ones(len(table.ids), bool)))
+        parts.append(Candidates(n, b, dist, mid, half, np.ones(len(ids), bool),
+                                NEIGHBOUR_KEY_BASE + ids))
     if not parts:
         return PlaneSet.empty(steps, max_planes)
     if len(parts) == 1:
-        return select_planes(parts[0], p_veh, max_planes, range_m)
+        return select_planes(parts[0], p_veh, max_planes, range_m, previous_keys)
     joined = Candidates(*(np.concatenate([getattr(c, f) for c in parts]) for f in (
-        "normals", "offsets", "distance", "anchors", "clearances", "reusable")))
-    return select_planes(joined, p_veh, max_planes, range_m)
+        "normals", "offsets", "distance", "anchors", "clearances", "reusable", "keys")))
+    return select_planes(joined, p_veh, max_planes, range_m, previous_keys)

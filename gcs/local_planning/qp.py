@@ -101,6 +101,19 @@ class QpMatrices:
     q_terminal: np.ndarray  # Q_N (6×6)
 
 
+# The slack variable is scaled, σ = κ·s with κ = w₁ / SLACK_COST_SCALED = 10, so its cost entry
+# in g is 1e4 instead of w₁ = 1e5: OSQP's relative tolerances scale with ‖g‖∞, and the raw entry
+# left warm-started first inputs ~0.1 m/s² (up to 1 m/s²) from an interior-point solve of the
+# same QP; κ = 10 gives ~0.01. Larger κ (1e3, 1e4) stalled OSQP when a plane starts metres
+# violated (σ then ~1e4): measured on the bench's recorded QPs and test_mpc's soft-plane case.
+SLACK_COST_SCALED = 1.0e4
+
+
+def slack_scale(params: MpcParams) -> float:
+    """κ: the QP's slack variable is κ times the plane violation in metres."""
+    return params.slack_linear_weight / SLACK_COST_SCALED
+
+
 def _csc_with_positions(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, shape: tuple,
                         ) -> tuple[sp.csc_matrix, np.ndarray]:
     """CSC matrix keeping explicit zeros, and the data position of each input entry."""
@@ -124,7 +137,8 @@ def build_matrices(params: MpcParams, layout: Layout) -> QpMatrices:
     q_n = dare_terminal(model, q, r, params.terminal_q_multiple)
     # Hessian: block diagonal, upper triangle only.
     blocks = [2 * q] * n_steps + [2 * q_n] + [2 * r] * n_steps
-    blocks.append(2 * params.slack_quadratic_weight * np.eye(n_pl))
+    kappa = slack_scale(params)
+    blocks.append(2 * params.slack_quadratic_weight / kappa**2 * np.eye(n_pl))
     hessian = sp.triu(sp.block_diag(blocks, format="csc"), format="csc")
 
     rows: list[np.ndarray] = []
@@ -159,7 +173,7 @@ def build_matrices(params: MpcParams, layout: Layout) -> QpMatrices:
     plane_row = layout.row_plane + n_pl * kp + jp
     first_normal = len(np.concatenate(rows)) if rows else 0
     add(plane_row, layout.x_index(kp + 1, POS.start + ip), np.where(ip == 0, 1.0, 0.0))
-    add(plane_row[..., 0], layout.s0 + jp[..., 0], 1.0)
+    add(plane_row[..., 0], layout.s0 + jp[..., 0], 1.0 / kappa)
     add(layout.row_slack + np.arange(n_pl), layout.s0 + np.arange(n_pl), 1.0)
 
     r_all, c_all, v_all = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
@@ -175,7 +189,7 @@ class LinearCost:
         self.mats = mats
         self.layout = layout
         self.g = np.zeros(layout.n_var)
-        self.g[layout.s0:] = slack_linear_weight
+        self.g[layout.s0:] = SLACK_COST_SCALED
         self._gx = self.g[layout.x0:layout.u0].reshape(layout.steps + 1, NX)
 
     def update(self, ref_state: np.ndarray) -> np.ndarray:

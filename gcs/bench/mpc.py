@@ -1,0 +1,349 @@
+"""`gcs bench mpc`: per-vehicle cost of one local-planning step (planes + APF + OSQP MPC).
+
+Scenario: K vehicles on 1.6 m formation slots (a cube-ish grid) translating north at 1 m/s
+through three spheres crossing their path at 1 m/s (moving planes), neighbours predicted from
+the trajectories they published on the previous tick; closed loop on the linear model at
+20 Hz. Every vehicle step is timed (wall: perf_counter, CPU: thread_time), giving p50 / p99 /
+max per vehicle and, per tick, the sum over vehicles against the 20 Hz and 50 Hz deadlines on
+one core, for K = ``--vehicles`` and K = 100.
+
+Peers, in the same run, on QPs recorded from that run (the exact planes the OSQP path used):
+the same MPC written the straightforward way in cvxpy and rebuilt every step (as the seed
+implementation did), and cvxpy with Parameters (DPP, compiled once). Both solve with OSQP at
+the same tolerances; a Clarabel (interior point) solve of the same QP gives the reference
+first input, and the report lists the largest first-input difference of each solver from it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import cvxpy as cp
+import numpy as np
+
+from gcs.errors import UserError
+from gcs.local_planning.blend import LocalPlanner
+from gcs.local_planning.model import DoubleIntegrator, stage_weights, terminal_weight
+from gcs.local_planning.mpc import MpcProblem, MpcSolver, QpRecord
+from gcs.local_planning.params import MpcParams
+from gcs.local_planning.planes import (
+    NeighbourObservation,
+    NeighbourTable,
+    ObstacleObservation,
+    PlaneSet,
+)
+from gcs.local_planning.qp import BOUND_ROWS, N_BOUND_ROWS, OCTAGON, Layout
+from gcs.model.trajectory import Trajectory
+from gcs.model.world import MovingObstacle, PathMode
+
+SLOT_SPACING_M = 1.6
+CONTROL_HZ = 20.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print JSON (the only output format)")
+    parser.add_argument("--vehicles", type=int, default=27, help="formation size (default 27)")
+    parser.add_argument("--seconds", type=float, default=8.0,
+                        help="simulated seconds of the K-vehicle run (default 8)")
+    parser.add_argument("--seconds-100", type=float, default=3.0,
+                        help="simulated seconds of the 100-vehicle run (default 3)")
+    parser.add_argument("--peer-problems", type=int, default=30,
+                        help="recorded QPs replayed through the cvxpy peers (default 30)")
+
+
+def _constant_data(params: MpcParams):
+    model = DoubleIntegrator(params.dt_s)
+    q, r = stage_weights(params.q_pos, params.q_vel, params.r_acc)
+    return model.a_mat, model.b_mat, q, r, terminal_weight(model, q, r,
+                                                            params.terminal_q_multiple)
+
+
+def _row_bounds(params: MpcParams, rec: QpRecord):
+    """Velocity (N, 5) and acceleration (N, 5) row bounds the OSQP path used."""
+    lay = Layout(params.horizon_steps, params.max_planes_per_step)
+    shape = (lay.steps, N_BOUND_ROWS)
+    return (rec.lower[lay.row_vel:lay.row_acc].reshape(shape),
+            rec.upper[lay.row_vel:lay.row_acc].reshape(shape),
+            rec.lower[lay.row_acc:lay.row_plane].reshape(shape),
+            rec.upper[lay.row_acc:lay.row_plane].reshape(shape))
+
+
+def _solver_options(params: MpcParams, solver_name: str) -> dict:
+    if solver_name == "OSQP":
+        return {"eps_abs": params.eps_abs, "eps_rel": params.eps_rel,
+                "max_iter": params.max_iter, "polishing": False}
+    return {}
+
+
+def cvxpy_rebuilt(params: MpcParams, rec: QpRecord, solver_name: str) -> np.ndarray:
+    """The same QP written the straightforward way (a loop over steps), built from scratch."""
+    a_mat, b_mat, q, r, q_n = _constant_data(params)
+    n, n_pl = params.horizon_steps, params.max_planes_per_step
+    ref = np.hstack([rec.problem.ref_pos_ned_m, rec.problem.ref_vel_ned_m_s])
+    v_lo, v_hi, a_lo, a_hi = _row_bounds(params, rec)
+    x = cp.Variable((n + 1, 6))
+    a = cp.Variable((n, 3))
+    s = cp.Variable(n_pl)
+    cost = 0
+    cons = [x[0] == rec.x0, s >= 0]
+    for k in range(n):
+        cost += cp.quad_form(x[k] - ref[k], q) + cp.quad_form(a[k], r)
+        cons += [x[k + 1] == a_mat @ x[k] + b_mat @ a[k],
+                 BOUND_ROWS @ x[k + 1, 3:] >= v_lo[k], BOUND_ROWS @ x[k + 1, 3:] <= v_hi[k],
+                 BOUND_ROWS @ a[k] >= a_lo[k], BOUND_ROWS @ a[k] <= a_hi[k]]
+        for j in range(n_pl):
+            if rec.active[k, j]:
+                cons.append(rec.normals[k, j] @ x[k + 1, :3] + s[j] >= rec.offsets[k, j])
+    cost += (cp.quad_form(x[n] - ref[n], q_n) + params.slack_linear_weight * cp.sum(s)
+             + params.slack_quadratic_weight * cp.sum_squares(s))
+    problem = cp.Problem(cp.Minimize(cost), cons)
+    problem.solve(solver=solver_name, **_solver_options(params, solver_name))
+    return np.asarray(a.value[0])
+
+
+class CvxpyDpp:
+    """The same QP with cvxpy Parameters (DPP): compiled once, parameters set per step."""
+
+    def __init__(self, params: MpcParams) -> None:
+        t0 = time.perf_counter()
+        self.params = params
+        a_mat, b_mat, q, _r, q_n = _constant_data(params)  # R = r_acc·I, used as a scalar
+        n, n_pl = params.horizon_steps, params.max_planes_per_step
+        self.x0 = cp.Parameter(6)
+        self.ref = cp.Parameter((n + 1, 6))
+        self.v_lo, self.v_hi = cp.Parameter((n, N_BOUND_ROWS)), cp.Parameter((n, N_BOUND_ROWS))
+        self.normals = cp.Parameter((n * n_pl, 3))
+        self.offsets = cp.Parameter(n * n_pl)
+        x = cp.Variable((n + 1, 6))
+        self.a = a = cp.Variable((n, 3))
+        s = cp.Variable(n_pl)
+        pick_step = np.zeros((n * n_pl, n + 1))
+        pick_step[np.arange(n * n_pl), 1 + np.arange(n * n_pl) // n_pl] = 1.0
+        pick_slack = np.zeros((n * n_pl, n_pl))
+        pick_slack[np.arange(n * n_pl), np.arange(n * n_pl) % n_pl] = 1.0
+        plane_lhs = cp.sum(cp.multiply(self.normals, pick_step @ x[:, :3]), axis=1)
+        sq = np.sqrt(np.diag(q))
+        cost = (cp.sum_squares(cp.multiply(np.tile(sq, (n, 1)), x[:n] - self.ref[:n]))
+                + params.r_acc * cp.sum_squares(a) + cp.quad_form(x[n] - self.ref[n], q_n)
+                + params.slack_linear_weight * cp.sum(s)
+                + params.slack_quadratic_weight * cp.sum_squares(s))
+        a_xy = params.acc_xy_max_m_s2 * OCTAGON
+        acc_hi = np.tile([a_xy, a_xy, params.acc_down_max_m_s2, a_xy, a_xy], (n, 1))
+        acc_lo = -acc_hi
+        acc_lo[:, 2] = -params.acc_up_max_m_s2
+        cons = [x[0] == self.x0, s >= 0,
+                x[1:] == x[:-1] @ a_mat.T + a @ b_mat.T,
+                x[1:, 3:] @ BOUND_ROWS.T >= self.v_lo, x[1:, 3:] @ BOUND_ROWS.T <= self.v_hi,
+                a @ BOUND_ROWS.T >= acc_lo, a @ BOUND_ROWS.T <= acc_hi,
+                plane_lhs + pick_slack @ s >= self.offsets]
+        self.problem = cp.Problem(cp.Minimize(cost), cons)
+        self._set(self._dummy())
+        self.problem.solve(solver="OSQP", **_solver_options(params, "OSQP"))
+        self.compile_s = time.perf_counter() - t0
+
+    def _dummy(self) -> QpRecord:
+        n, n_pl = self.params.horizon_steps, self.params.max_planes_per_step
+        solver = MpcSolver(self.params)
+        solver.record = True
+        solver.solve(MpcProblem(0.0, np.zeros(3), np.zeros(3), np.zeros((n + 1, 3)),
+                                np.zeros((n + 1, 3)), PlaneSet.empty(n, n_pl), np.zeros(3)))
+        return solver.last_qp
+
+    def _set(self, rec: QpRecord) -> None:
+        v_lo, v_hi, _, _ = _row_bounds(self.params, rec)
+        self.x0.value = rec.x0
+        self.ref.value = np.hstack([rec.problem.ref_pos_ned_m, rec.problem.ref_vel_ned_m_s])
+        self.v_lo.value, self.v_hi.value = v_lo, v_hi
+        self.normals.value = rec.normals.reshape(-1, 3)
+        self.offsets.value = np.where(rec.active, rec.offsets, -1e6).ravel()
+
+    def solve(self, rec: QpRecord) -> np.ndarray:
+        self._set(rec)
+        # warm_start=False: cvxpy's OSQP warm path updates A in place and fails ("new number of
+        # elements out of bounds") when a parameter value makes an entry zero; the canonical
+        # form is still reused, which is what DPP saves.
+        self.problem.solve(solver="OSQP", warm_start=False,
+                           **_solver_options(self.params, "OSQP"))
+        return np.asarray(self.a.value[0])
+
+
+def qp_data(planner: LocalPlanner) -> QpRecord:
+    """The QP the planner's solver just solved (recording must be on)."""
+    return planner.solver.last_qp
+
+
+def _slots(count: int) -> np.ndarray:
+    side = int(np.ceil(count ** (1 / 3)))
+    grid = np.array([(i, j, k) for k in range(side) for j in range(side) for i in range(side)])
+    return grid[:count] * SLOT_SPACING_M + np.array([0.0, 0.0, -3.0 - SLOT_SPACING_M * side])
+
+
+def _obstacles(slots: np.ndarray) -> list[MovingObstacle]:
+    """Three spheres crossing the formation's northward path at different times and heights."""
+    lo, hi = slots.min(axis=0), slots.max(axis=0)
+    out = []
+    for i, frac in enumerate((0.2, 0.5, 0.8)):
+        north = hi[0] + 3.0 + 2.0 * i
+        down = lo[2] + frac * (hi[2] - lo[2])
+        east0, east1 = lo[1] - 8.0, hi[1] + 8.0
+        out.append(MovingObstacle(f"crosser{i}", 0.5,
+                                  np.array([[north, east0, down], [north, east1, down]]),
+                                  speed_m_s=1.0, mode=PathMode.PINGPONG, start_time_s=-2.0 * i))
+    return out
+
+
+def _reference(slot: np.ndarray, duration_s: float) -> Trajectory:
+    t = np.linspace(0.0, duration_s + 3.0, 30)
+    pos = slot + np.outer(t, [1.0, 0.0, 0.0])
+    return Trajectory(t, pos, np.tile([1.0, 0.0, 0.0], (len(t), 1)), np.zeros_like(pos))
+
+
+def _run(count: int, seconds: float, record: int) -> dict:
+    """Closed loop of ``count`` planners; per-step times and (optionally) recorded QPs."""
+    slots = _slots(count)
+    moving = _obstacles(slots)
+    refs = [_reference(s, seconds) for s in slots]
+    planners = [LocalPlanner(vehicle_id=i) for i in range(count)]
+    for planner in planners[:1]:
+        planner.solver.record = record > 0  # vehicle 0's QPs are replayed through the peers
+    dt = 1.0 / CONTROL_HZ
+    model = DoubleIntegrator(dt)
+    x = np.hstack([slots, np.tile([1.0, 0.0, 0.0], (count, 1))])
+    published: list[Trajectory | None] = [None] * count
+    wall, cpu, tick_wall, statuses, updated, iters = [], [], [], {}, 0, []
+    parts = {"build": [], "solve": [], "apf": []}
+    recorded = []
+    ticks = round(seconds * CONTROL_HZ)
+    for tick in range(ticks):
+        t = tick * dt
+        obs = [ObstacleObservation.of(m, t) for m in moving]
+        # Shared per tick (a worker does this once for all its vehicles): counted per vehicle.
+        c0, w0 = time.thread_time(), time.perf_counter()
+        table = NeighbourTable.build(
+            [NeighbourObservation(i, x[i, :3], x[i, 3:], published[i]) for i in range(count)],
+            t, planners[0].mpc_params.dt_s, planners[0].mpc_params.horizon_steps)
+        shared_w, shared_c = (time.perf_counter() - w0) / count, (time.thread_time() - c0) / count
+        this_tick = 0.0
+        for i, planner in enumerate(planners):
+            c0, w0 = time.thread_time(), time.perf_counter()
+            plan = planner.step(t, x[i, :3], x[i, 3:], refs[i], obs, table)
+            w = time.perf_counter() - w0 + shared_w
+            wall.append(w)
+            cpu.append(time.thread_time() - c0 + shared_c)
+            this_tick += w
+            statuses[plan.status.value] = statuses.get(plan.status.value, 0) + 1
+            updated += plan.stats.matrix_updated
+            parts["build"].append(plan.stats.build_s)
+            parts["solve"].append(plan.stats.solve_s)
+            parts["apf"].append(plan.stats.apf_s)
+            iters.append(plan.stats.iterations)
+            published[i] = plan.trajectory
+            x[i] = model.rollout(x[i], plan.first_acc_ned_m_s2[None])[1]
+            if i == 0 and record and planner.solver.last_qp is not None:
+                recorded.append(qp_data(planner))
+        tick_wall.append(this_tick)
+    min_sep = _min_separation(x)
+    # Replay consecutive warm-started steps after the first second (the cold first solve is
+    # reported on its own).
+    skip = int(CONTROL_HZ)
+    recorded = recorded[:1] + recorded[skip:skip + record] if record else []
+    return {"wall": np.array(wall), "cpu": np.array(cpu), "tick_wall": np.array(tick_wall),
+            "statuses": statuses, "matrix_update_share": updated / len(wall),
+            "iterations_p50": float(np.median(iters)), "iterations_max": int(max(iters)),
+            "final_min_separation_m": min_sep, "recorded": recorded, "ticks": ticks,
+            "parts_wall_ms_p50": {k: float(np.median(v) * 1e3) for k, v in parts.items()}}
+
+
+def _min_separation(x: np.ndarray) -> float:
+    d = np.linalg.norm(x[:, None, :3] - x[None, :, :3], axis=-1)
+    d[np.diag_indices(len(x))] = np.inf
+    return float(d.min())
+
+
+def _stats_ms(samples: np.ndarray) -> dict:
+    return {"p50": float(np.median(samples) * 1e3), "p99": float(np.percentile(samples, 99) * 1e3),
+            "max": float(samples.max() * 1e3), "n": len(samples)}
+
+
+def _deadlines(tick_wall: np.ndarray) -> dict:
+    return {f"{hz:g}hz": {"deadline_ms": 1e3 / hz, "missed_ticks": int(np.sum(tick_wall > 1 / hz)),
+                          "ticks": len(tick_wall)} for hz in (20.0, 50.0)}
+
+
+def _time_peers(recorded: list, params: MpcParams) -> dict:
+    """Replay the recorded QPs: our OSQP solver, cvxpy rebuilt, cvxpy DPP; first inputs."""
+    ours_t, rebuilt_t, dpp_t = [], [], []
+    cold = recorded[0]
+    cold_diff = float(np.abs(cold.first_acc - cvxpy_rebuilt(params, cold, "CLARABEL")).max())
+    recorded = recorded[1:]
+    diff = {"osqp_ours": 0.0, "cvxpy_rebuilt_osqp": 0.0, "cvxpy_dpp_osqp": 0.0}
+    solver = MpcSolver(params)
+    dpp = CvxpyDpp(params)
+    for data in recorded:
+        reference = cvxpy_rebuilt(params, data, solver_name="CLARABEL")
+        w0 = time.perf_counter()
+        plan = solver.solve(data.problem)
+        ours_t.append(time.perf_counter() - w0)
+        del plan  # timing only: the comparison uses the production solve (data.first_acc)
+        w0 = time.perf_counter()
+        rebuilt = cvxpy_rebuilt(params, data, solver_name="OSQP")
+        rebuilt_t.append(time.perf_counter() - w0)
+        w0 = time.perf_counter()
+        dpp_first = dpp.solve(data)
+        dpp_t.append(time.perf_counter() - w0)
+        diff["osqp_ours"] = max(diff["osqp_ours"], float(np.abs(data.first_acc - reference).max()))
+        diff["cvxpy_rebuilt_osqp"] = max(diff["cvxpy_rebuilt_osqp"],
+                                         float(np.abs(rebuilt - reference).max()))
+        diff["cvxpy_dpp_osqp"] = max(diff["cvxpy_dpp_osqp"],
+                                     float(np.abs(dpp_first - reference).max()))
+    return {"problems": len(recorded), "osqp_replay_ms": _stats_ms(np.array(ours_t)),
+            "cvxpy_rebuilt_ms": _stats_ms(np.array(rebuilt_t)),
+            "cvxpy_dpp_ms": _stats_ms(np.array(dpp_t)), "dpp_compile_s": dpp.compile_s,
+            "max_first_input_diff_vs_clarabel_m_s2": diff,
+            "first_step_cold_diff_vs_clarabel_m_s2": cold_diff,
+            "replay_note": "osqp_replay: our solver fed the recorded steps in order (warm)"}
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 2 <= args.vehicles <= 400:
+        raise UserError(f"--vehicles must be in [2, 400], got {args.vehicles}")
+    if not (0 < args.seconds <= 60 and 0 < args.seconds_100 <= 60):
+        raise UserError("--seconds and --seconds-100 must be in (0, 60]")
+    t_start = time.perf_counter()
+    params = MpcParams()
+    main = _run(args.vehicles, args.seconds, args.peer_problems)
+    hundred = _run(100, args.seconds_100, 0)
+    peers = _time_peers(main["recorded"], params)
+    step = _stats_ms(main["wall"])
+    report = {
+        "bench": "mpc",
+        "command": f"gcs bench mpc --vehicles {args.vehicles} --json",
+        "machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
+        "params": {"horizon_steps": params.horizon_steps, "dt_s": params.dt_s,
+                   "max_planes_per_step": params.max_planes_per_step,
+                   "eps_abs": params.eps_abs, "normal_update_deg": params.normal_update_deg},
+        "vehicles": args.vehicles,
+        "step_wall_ms": step,
+        "step_cpu_ms": _stats_ms(main["cpu"]),
+        "step_parts_wall_ms_p50": main["parts_wall_ms_p50"],
+        "statuses": main["statuses"],
+        "matrix_update_share": main["matrix_update_share"],
+        "iterations_p50": main["iterations_p50"],
+        "iterations_max": main["iterations_max"],
+        "final_min_separation_m": main["final_min_separation_m"],
+        "deadlines": {str(args.vehicles): _deadlines(main["tick_wall"]),
+                      "100": _deadlines(hundred["tick_wall"])},
+        "step_wall_ms_100": _stats_ms(hundred["wall"]),
+        "step_cpu_ms_100": _stats_ms(hundred["cpu"]),
+        "statuses_100": hundred["statuses"],
+        "peers": peers,
+        "speedup_vs_cvxpy_rebuilt_p50": peers["cvxpy_rebuilt_ms"]["p50"] / step["p50"],
+        "speedup_vs_cvxpy_dpp_p50": peers["cvxpy_dpp_ms"]["p50"] / step["p50"],
+        "bench_wall_s": time.perf_counter() - t_start,
+    }
+    print(json.dumps(report, indent=2))
+    return 0
