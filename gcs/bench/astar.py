@@ -13,7 +13,9 @@ corner rule and same octile heuristic:
   3 face and 3 edge neighbours walkable — exactly our rule; costs are Euclidean (1, √2, √3)
   and its default heuristic for diagonal movement is the same 3D octile. Its Grid build is
   reported apart.
-Costs are asserted equal (all are optimal). Medians and p99 over repeats; ratios are medians.
+Costs are asserted equal (all are optimal). Medians and p99 over repeats. Every peer run is
+bracketed by three runs of ours before and after it; a ratio is the peer's median over the
+median of those bracketing runs, so both sides of a ratio saw the same load.
 """
 
 from __future__ import annotations
@@ -107,6 +109,28 @@ def _timed(fn, repeats: int) -> tuple[list[float], object]:
     return times, out
 
 
+def _interleaved(ours_fn, peer_fn, repeats: int, ours_each: int = 3):
+    """Each peer call is bracketed by ``ours_each`` calls of ours before and after, so both
+    sides see the same load on this shared machine. Returns (ours times, peer times, peer
+    result)."""
+    ours_t: list[float] = []
+    peer_t: list[float] = []
+    out = None
+    for _ in range(repeats):
+        t, _ = _timed(ours_fn, ours_each)
+        ours_t += t
+        t, out = _timed(peer_fn, 1)
+        peer_t += t
+        t, _ = _timed(ours_fn, ours_each)
+        ours_t += t
+    return ours_t, peer_t, out
+
+
+def _peer_entry(ours_t: list[float], peer_t: list[float]) -> dict:
+    return {**_stats(peer_t), "ours_adjacent_median_s": float(np.median(ours_t)),
+            "speedup": float(np.median(peer_t) / np.median(ours_t))}
+
+
 def _networkx_graph(free: np.ndarray):
     import networkx as nx
 
@@ -138,11 +162,14 @@ def _compare_on_map(name: str, grid: VoxelGrid, start: np.ndarray, goal: np.ndar
     t0 = time.perf_counter()
     ours = grid_astar(occ, start, goal)
     first = time.perf_counter() - t0
-    # Our repeats come in two blocks, before and after the peers, pooled: a burst of load
-    # from other jobs on this shared machine then cannot skew only our side.
-    ours_times, ours = _timed(lambda: grid_astar(occ, start, goal), (repeats + 1) // 2)
-    times, ref = _timed(lambda: grid_astar(occ, start, goal, backend="python"), peer_repeats)
-    out["ours_python_reference"] = {**_stats(times), "expansions": ref.expansions,
+    def ours_fn():
+        return grid_astar(occ, start, goal)
+
+    pooled, ours = _timed(ours_fn, repeats)
+    o_t, p_t, ref = _interleaved(ours_fn, lambda: grid_astar(occ, start, goal,
+                                                              backend="python"), peer_repeats)
+    pooled += o_t
+    out["ours_python_reference"] = {**_peer_entry(o_t, p_t), "expansions": ref.expansions,
                                     "cost_m": ref.cost_cells * RES_M}
     costs = {"ours": ours.cost_cells, "ours_python_reference": ref.cost_cells}
 
@@ -164,10 +191,11 @@ def _compare_on_map(name: str, grid: VoxelGrid, start: np.ndarray, goal: np.ndar
         c, b, a = sorted((abs(i - gi), abs(j - gj), abs(k - gk)))
         return sqrt3 * c + sqrt2 * (b - c) + (a - b)
 
-    times, path = _timed(lambda: nx.astar_path(graph, s_idx, g_idx, heuristic, "weight"),
-                         peer_repeats)
+    o_t, p_t, path = _interleaved(
+        ours_fn, lambda: nx.astar_path(graph, s_idx, g_idx, heuristic, "weight"), peer_repeats)
+    pooled += o_t
     cost_nx = nx.path_weight(graph, path, "weight")
-    out["networkx"] = {**_stats(times), "graph_build_s": build,
+    out["networkx"] = {**_peer_entry(o_t, p_t), "graph_build_s": build,
                        "nodes": graph.number_of_nodes(), "edges": graph.number_of_edges(),
                        "cost_m": cost_nx * RES_M}
     costs["networkx"] = cost_nx
@@ -189,21 +217,22 @@ def _compare_on_map(name: str, grid: VoxelGrid, start: np.ndarray, goal: np.ndar
                                     pf_grid)
         return np.array([[q.x, q.y, q.z] for q in p])
 
-    times, pf_path = _timed(pf_query, peer_repeats)
+    o_t, p_t, pf_path = _interleaved(ours_fn, pf_query, peer_repeats)
+    pooled += o_t
     cost_pf = float(np.linalg.norm(np.diff(pf_path, axis=0), axis=1).sum())
-    out["pathfinding3d"] = {**_stats(times), "grid_build_s": build, "cost_m": cost_pf * RES_M}
+    out["pathfinding3d"] = {**_peer_entry(o_t, p_t), "grid_build_s": build,
+                            "cost_m": cost_pf * RES_M}
     costs["pathfinding3d"] = cost_pf
     spread = max(costs.values()) - min(costs.values())
     if not np.isfinite(spread) or spread > 1e-9 * max(costs.values()):
         raise AssertionError(f"{name}: A* costs differ between implementations: {costs}")
-    more, _ = _timed(lambda: grid_astar(occ, start, goal), repeats // 2)
-    out["ours"] = {**_stats(ours_times + more), "first_call_s": first,
+    out["ours"] = {**_stats(pooled), "first_call_s": first,
                    "expansions": ours.expansions, "cost_m": ours.cost_cells * RES_M}
     out["cost_equal"] = True
-    med = out["ours"]["median_s"]
-    out["speedup_vs_networkx"] = out["networkx"]["median_s"] / med
-    out["speedup_vs_pathfinding3d"] = out["pathfinding3d"]["median_s"] / med
-    out["speedup_numba_vs_python_reference"] = out["ours_python_reference"]["median_s"] / med
+    # Ratios: peer median over the median of our runs bracketing that peer's runs.
+    out["speedup_vs_networkx"] = out["networkx"]["speedup"]
+    out["speedup_vs_pathfinding3d"] = out["pathfinding3d"]["speedup"]
+    out["speedup_numba_vs_python_reference"] = out["ours_python_reference"]["speedup"]
     out["target_20x_vs_networkx_met"] = bool(out["speedup_vs_networkx"] >= 20.0)
     return out
 
