@@ -50,22 +50,27 @@ class VehicleProcess:
 
     def stop(self) -> int:
         """SIGTERM by PID, wait; SIGKILL if it does not go. Returns the exit code."""
-        if self.proc.poll() is None:
-            os.kill(self.proc.pid, signal.SIGTERM)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.kill(self.proc.pid, signal.SIGKILL)
-                self.proc.wait()
-        for stream in (self.proc.stdout, self.proc.stderr):
-            if stream:
-                stream.close()
-        return self.proc.returncode
+        return stop_by_pid(self.proc, signal.SIGTERM)
 
     def stats(self) -> dict:
         """The --stats-json report (only after stop())."""
         assert self.stats_path is not None
         return json.loads(self.stats_path.read_text())
+
+
+def stop_by_pid(proc: subprocess.Popen, sig: int) -> int:
+    """Send ``sig`` to the process by PID, wait 10 s, then SIGKILL; close its pipes."""
+    if proc.poll() is None:
+        os.kill(proc.pid, sig)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+    for stream in (proc.stdin, proc.stdout, proc.stderr):
+        if stream:
+            stream.close()
+    return proc.returncode
 
 
 def start_process(args: list[str], module: str | None = "sim_vehicle.cli",
@@ -217,16 +222,7 @@ def spawn() -> Iterator[Callable[..., subprocess.Popen]]:
 
     yield start
     for proc, stop_signal in procs:
-        if proc.poll() is None:
-            os.kill(proc.pid, stop_signal)
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.kill(proc.pid, signal.SIGKILL)
-                proc.wait()
-        for stream in (proc.stdin, proc.stdout, proc.stderr):
-            if stream:
-                stream.close()
+        stop_by_pid(proc, stop_signal)
 
 
 @pytest.fixture
