@@ -16,6 +16,7 @@ measured beyond ``cohesion_min_m`` and faded out near the vehicle's own slot) an
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,7 @@ MIN_DISTANCE_M = 0.05  # dis is floored here so 1/dis² stays finite
 def repulsion(v_dir: np.ndarray, intensity: float, range_m: float, form: ApfForm) -> np.ndarray:
     """eq.13 U_rep for (M, 3) direction vectors V_dir (self − other; |V_dir| = dis)."""
     v = np.asarray(v_dir, float).reshape(-1, 3)
-    dis = np.linalg.norm(v, axis=1)
+    dis = np.sqrt(np.einsum("mi,mi->m", v, v))
     dis_c = np.maximum(dis, MIN_DISTANCE_M)
     gain = intensity * (1.0 / dis_c**2 - 1.0 / range_m**2)
     gain = np.where(dis < range_m, gain, 0.0)
@@ -46,7 +47,7 @@ def attraction(v_dir: np.ndarray, intensity: float, form: ApfForm,
                dis_offset_m: float = 0.0) -> np.ndarray:
     """eq.13 U_att for (M, 3) V_dir (other − self); dis = |V_dir| − offset (≥ 0)."""
     v = np.asarray(v_dir, float).reshape(-1, 3)
-    length = np.linalg.norm(v, axis=1)
+    length = np.sqrt(np.einsum("mi,mi->m", v, v))
     dis = np.maximum(length - dis_offset_m, 0.0)
     unit = np.where(length[:, None] > 0, v / np.where(length > 0, length, 1.0)[:, None], 0.0)
     direction = unit * dis[:, None] if form is ApfForm.PAPER else unit
@@ -114,6 +115,9 @@ class PotentialField:
             r = np.array([o.radius_m for o in spheres], float)
             d = pos - c
             length = np.sqrt(np.einsum("mi,mi->m", d, d))
+            if not np.any(np.abs(length - r) < p.obstacle_range_m):
+                spheres = []
+        if spheres:
             unit = np.where(length[:, None] > 0, d / np.where(length > 0, length, 1.0)[:, None],
                             np.array([1.0, 0.0, 0.0]))
             # V_dir = p − closest outside, closest − p inside: both unit·|dist to surface|.
@@ -139,14 +143,20 @@ class PotentialField:
                     + self.moving_term(pos, observed))
         nb = np.asarray(neighbour_pos_ned_m, float).reshape(-1, 3)
         vehicle = cohesion = zero
-        offset_from_slot = float(np.linalg.norm(np.asarray(goal_ned_m, float) - pos))
+        to_goal = np.asarray(goal_ned_m, float) - pos
+        offset_from_slot = math.sqrt(float(to_goal @ to_goal))
         if len(nb):
-            vehicle = repulsion(pos - nb, p.vehicle_intensity, p.vehicle_range_m,
-                                p.form).sum(axis=0)
-            nearest = nb[np.argmin(np.linalg.norm(nb - pos, axis=1))]
-            fade = np.clip((offset_from_slot - p.cohesion_fade_start_m)
-                           / (p.cohesion_fade_full_m - p.cohesion_fade_start_m), 0.0, 1.0)
-            cohesion = fade * attraction(nearest - pos, p.cohesion_intensity, p.form,
-                                         dis_offset_m=p.cohesion_min_m)[0]
-        goal = attraction(np.asarray(goal_ned_m, float) - pos, p.goal_intensity, p.form)[0]
+            away = pos - nb
+            dist = np.sqrt(np.einsum("mi,mi->m", away, away))
+            close = dist < p.vehicle_range_m
+            if close.any():
+                vehicle = repulsion(away[close], p.vehicle_intensity, p.vehicle_range_m,
+                                    p.form).sum(axis=0)
+            fade = min(max((offset_from_slot - p.cohesion_fade_start_m)
+                           / (p.cohesion_fade_full_m - p.cohesion_fade_start_m), 0.0), 1.0)
+            if fade > 0.0:
+                nearest = int(np.argmin(dist))
+                cohesion = fade * attraction(-away[nearest], p.cohesion_intensity, p.form,
+                                             dis_offset_m=p.cohesion_min_m)[0]
+        goal = attraction(to_goal, p.goal_intensity, p.form)[0] if offset_from_slot else zero
         return FieldTerms(obstacle, vehicle, cohesion, goal)

@@ -46,14 +46,15 @@ from gcs.model.trajectory import Trajectory
 
 def clip_bias(mpc: MpcParams, apf: ApfParams, acc_ned_m_s2: np.ndarray) -> np.ndarray:
     """The APF acceleration clipped to its share of the MPC's input bounds (NaN → 0)."""
-    a = np.nan_to_num(np.asarray(acc_ned_m_s2, float), nan=0.0, posinf=0.0, neginf=0.0)
+    a = np.array(acc_ned_m_s2, float)
+    a[~np.isfinite(a)] = 0.0
     limit_xy = apf.max_bias_fraction_xy * mpc.acc_xy_max_m_s2 * OCTAGON
-    norm_xy = float(np.hypot(a[0], a[1]))
+    norm_xy = math.hypot(a[0], a[1])
     out = a.copy()
     if norm_xy > limit_xy:
         out[:2] *= limit_xy / norm_xy
-    out[2] = np.clip(a[2], -apf.max_bias_fraction_z * mpc.acc_up_max_m_s2,
-                     apf.max_bias_fraction_z * mpc.acc_down_max_m_s2)
+    out[2] = min(max(a[2], -apf.max_bias_fraction_z * mpc.acc_up_max_m_s2),
+                 apf.max_bias_fraction_z * mpc.acc_down_max_m_s2)
     return out
 
 

@@ -188,8 +188,8 @@ class MpcSolver:
             return self._fallback(problem, PlanStatus.BRAKING_INVALID_STATE, t0, "not_run")
         lay = self.layout
         ref = np.hstack([problem.ref_pos_ned_m, problem.ref_vel_ned_m_s])
-        bias = np.nan_to_num(np.asarray(problem.bias_ned_m_s2, float), nan=0.0, posinf=0.0,
-                             neginf=0.0)
+        bias = np.array(problem.bias_ned_m_s2, float)
+        bias[~np.isfinite(bias)] = 0.0
         planes = problem.planes
         active = planes.active & np.isfinite(planes.offsets) & np.all(
             np.isfinite(planes.normals), axis=-1)
@@ -336,8 +336,8 @@ class MpcSolver:
 
 
 def _sane_state(x: np.ndarray) -> bool:
-    return bool(np.all(np.isfinite(x)) and np.all(np.abs(x[POS]) < SANE_POSITION_M)
-                and np.all(np.abs(x[VEL]) < SANE_SPEED_M_S))
+    """Finite, and inside the sanity limits (a NaN fails every comparison)."""
+    return bool(np.abs(x[POS]).max() < SANE_POSITION_M and np.abs(x[VEL]).max() < SANE_SPEED_M_S)
 
 
 def braking_accelerations(params: MpcParams, vel_ned_m_s: np.ndarray) -> np.ndarray:

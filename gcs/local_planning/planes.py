@@ -279,17 +279,12 @@ class Candidates:
 
 def _assign_slots(chosen_keys: np.ndarray, previous: np.ndarray) -> np.ndarray:
     """Slot of each chosen key: its previous slot if it had one, else the first free one."""
-    slots = np.full(len(chosen_keys), -1)
-    taken = np.zeros(len(previous), bool)
-    for i, key in enumerate(chosen_keys):  # ≤ P (a few) iterations
-        hit = np.nonzero(previous == key)[0]
-        if len(hit):
-            slots[i] = hit[0]
-            taken[hit[0]] = True
-    free = iter(np.nonzero(~taken)[0])
-    for i in np.nonzero(slots < 0)[0]:
-        slots[i] = next(free)
-    return slots
+    prev = previous.tolist()
+    keys = chosen_keys.tolist()
+    slots = [prev.index(k) if k in prev else -1 for k in keys]  # ≤ P (a few) entries
+    free = [j for j in range(len(prev)) if j not in slots]
+    slots = [j if j >= 0 else free.pop(0) for j in slots]
+    return np.array(slots, dtype=np.int64)
 
 
 def select_planes(cand: Candidates, p_veh: np.ndarray, max_planes: int, range_m: float,
@@ -306,7 +301,7 @@ def select_planes(cand: Candidates, p_veh: np.ndarray, max_planes: int, range_m:
     previous = (np.full(max_planes, NO_KEY, dtype=np.int64) if previous_keys is None
                 else np.asarray(previous_keys))
     margin = (np.einsum("mki,ki->mk", cand.normals, p_veh) - cand.offsets).min(axis=1)
-    margin = margin - INCUMBENT_BONUS_M * np.isin(cand.keys, previous)
+    margin = margin - INCUMBENT_BONUS_M * (cand.keys[:, None] == previous[None, :]).any(axis=1)
     score = np.where(cand.distance.min(axis=1) <= range_m, margin, np.inf)
     chosen = np.argsort(score, kind="stable")[:max_planes]
     chosen = chosen[np.isfinite(score[chosen])]
