@@ -128,18 +128,32 @@ def build_vehicles(args: argparse.Namespace):
 
 
 class _StopFlag:
+    """Set by SIGINT/SIGTERM while installed; the previous handlers come back on exit."""
+
     def __init__(self) -> None:
         self.stop = False
+        self._previous = {}
 
     def __call__(self, *_: object) -> None:
         self.stop = True
 
+    def __enter__(self) -> _StopFlag:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            self._previous[sig] = signal.signal(sig, self)
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
 
 def vehicle_main(argv: list[str] | None = None) -> int:
     args = vehicle_parser().parse_args(argv)
-    stop = _StopFlag()
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
+    with _StopFlag() as stop:
+        return _run_vehicles(args, stop)
+
+
+def _run_vehicles(args: argparse.Namespace, stop: _StopFlag) -> int:
     try:
         vehicles = build_vehicles(args)
         clock = SimClock.from_options(args.epoch, args.speedup)
@@ -180,9 +194,11 @@ def fleet_main(argv: list[str] | None = None) -> int:
         cut = argv.index("--")
         argv, extra = argv[:cut], argv[cut + 1:]
     args = fleet_parser().parse_args(argv)
-    stop = _StopFlag()
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
+    with _StopFlag() as stop:
+        return _run_fleet(args, extra, stop)
+
+
+def _run_fleet(args: argparse.Namespace, extra: list[str], stop: _StopFlag) -> int:
     try:
         homes = fleet_mod.layout(args.count, args.layout, args.spacing)
         per = args.per_process or fleet_mod.auto_per_process(args.count)
