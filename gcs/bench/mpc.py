@@ -214,7 +214,7 @@ def _run(count: int, seconds: float, record: int) -> dict:
     model = DoubleIntegrator(dt)
     x = np.hstack([slots, np.tile([1.0, 0.0, 0.0], (count, 1))])
     published: list[Trajectory | None] = [None] * count
-    wall, cpu, tick_wall, statuses, updated, iters = [], [], [], {}, 0, []
+    wall, cpu, tick_wall, tick_cpu, statuses, updated, iters = [], [], [], [], {}, 0, []
     parts = {"build": [], "solve": [], "apf": []}
     recorded = []
     ticks = round(seconds * CONTROL_HZ)
@@ -227,7 +227,7 @@ def _run(count: int, seconds: float, record: int) -> dict:
             [NeighbourObservation(i, x[i, :3], x[i, 3:], published[i]) for i in range(count)],
             t, planners[0].mpc_params.dt_s, planners[0].mpc_params.horizon_steps)
         shared_w, shared_c = (time.perf_counter() - w0) / count, (time.thread_time() - c0) / count
-        this_tick = 0.0
+        this_tick = this_tick_cpu = 0.0
         for i, planner in enumerate(planners):
             c0, w0 = time.thread_time(), time.perf_counter()
             plan = planner.step(t, x[i, :3], x[i, 3:], refs[i], obs, table)
@@ -235,6 +235,7 @@ def _run(count: int, seconds: float, record: int) -> dict:
             wall.append(w)
             cpu.append(time.thread_time() - c0 + shared_c)
             this_tick += w
+            this_tick_cpu += cpu[-1]
             statuses[plan.status.value] = statuses.get(plan.status.value, 0) + 1
             updated += plan.stats.matrix_updated
             parts["build"].append(plan.stats.build_s)
@@ -246,12 +247,14 @@ def _run(count: int, seconds: float, record: int) -> dict:
             if i == 0 and record and planner.solver.last_qp is not None:
                 recorded.append(qp_data(planner))
         tick_wall.append(this_tick)
+        tick_cpu.append(this_tick_cpu)
     min_sep = _min_separation(x)
     # Replay consecutive warm-started steps after the first second (the cold first solve is
     # reported on its own).
-    skip = int(CONTROL_HZ)
+    skip = max(1, min(int(CONTROL_HZ), len(recorded) - record))
     recorded = recorded[:1] + recorded[skip:skip + record] if record else []
     return {"wall": np.array(wall), "cpu": np.array(cpu), "tick_wall": np.array(tick_wall),
+            "tick_cpu": np.array(tick_cpu),
             "statuses": statuses, "matrix_update_share": updated / len(wall),
             "iterations_p50": float(np.median(iters)), "iterations_max": int(max(iters)),
             "final_min_separation_m": min_sep, "recorded": recorded, "ticks": ticks,
@@ -269,9 +272,15 @@ def _stats_ms(samples: np.ndarray) -> dict:
             "max": float(samples.max() * 1e3), "n": len(samples)}
 
 
-def _deadlines(tick_wall: np.ndarray) -> dict:
-    return {f"{hz:g}hz": {"deadline_ms": 1e3 / hz, "missed_ticks": int(np.sum(tick_wall > 1 / hz)),
-                          "ticks": len(tick_wall)} for hz in (20.0, 50.0)}
+def _deadlines(run: dict) -> dict:
+    """Ticks whose summed per-vehicle step time (one core) exceeds the period, by wall clock
+    and by CPU time (the wall count includes time this process was not scheduled)."""
+    wall, cpu = run["tick_wall"], run["tick_cpu"]
+    return {f"{hz:g}hz": {"deadline_ms": 1e3 / hz, "missed_ticks_wall": int(np.sum(wall > 1 / hz)),
+                          "missed_ticks_cpu": int(np.sum(cpu > 1 / hz)), "ticks": len(wall),
+                          "tick_cpu_ms_p50": float(np.median(cpu) * 1e3),
+                          "tick_wall_ms_p50": float(np.median(wall) * 1e3)}
+            for hz in (20.0, 50.0)}
 
 
 def _time_peers(recorded: list, params: MpcParams) -> dict:
@@ -313,7 +322,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--vehicles must be in [2, 400], got {args.vehicles}")
     if not (0 < args.seconds <= 60 and 0 < args.seconds_100 <= 60):
         raise UserError("--seconds and --seconds-100 must be in (0, 60]")
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.process_time()
     params = MpcParams()
     main = _run(args.vehicles, args.seconds, args.peer_problems)
     hundred = _run(100, args.seconds_100, 0)
@@ -335,8 +344,7 @@ def run(args: argparse.Namespace) -> int:
         "iterations_p50": main["iterations_p50"],
         "iterations_max": main["iterations_max"],
         "final_min_separation_m": main["final_min_separation_m"],
-        "deadlines": {str(args.vehicles): _deadlines(main["tick_wall"]),
-                      "100": _deadlines(hundred["tick_wall"])},
+        "deadlines": {str(args.vehicles): _deadlines(main), "100": _deadlines(hundred)},
         "step_wall_ms_100": _stats_ms(hundred["wall"]),
         "step_cpu_ms_100": _stats_ms(hundred["cpu"]),
         "statuses_100": hundred["statuses"],
@@ -344,6 +352,7 @@ def run(args: argparse.Namespace) -> int:
         "speedup_vs_cvxpy_rebuilt_p50": peers["cvxpy_rebuilt_ms"]["p50"] / step["p50"],
         "speedup_vs_cvxpy_dpp_p50": peers["cvxpy_dpp_ms"]["p50"] / step["p50"],
         "bench_wall_s": time.perf_counter() - t_start,
+        "bench_cpu_s": time.process_time() - c_start,
     }
     print(json.dumps(report, indent=2))
     return 0
