@@ -1,5 +1,10 @@
-"""``gcs bench link``: one ground station, 100 simulated vehicles (sim-fleet, batched), 20 Hz
-setpoints out, 30 Hz LOCAL_POSITION_NED in.
+"""``gcs bench link``: one ground station, 100 vehicles, 20 Hz setpoints out, 30 Hz
+LOCAL_POSITION_NED in. Two runs: ``sim`` — the vehicles are sim-vehicle processes (sim-fleet,
+batched 25 per process; SET_MESSAGE_INTERVAL asks for 30 Hz position); ``emulated`` — one
+bare-socket process plays the 100 vehicles (HEARTBEAT + 30 Hz position each), so the ground
+station gets the full inbound load even when the machine cannot simulate 100 vehicles in real
+time (on a loaded 2-core machine the sim run delivers a few Hz per vehicle: see
+``position_in_hz_per_vehicle`` and ``targets.fleet_delivered_30hz``).
 
 Measured over a window of ``--seconds`` (after a warm-up), in one run:
 
@@ -10,10 +15,11 @@ Measured over a window of ``--seconds`` (after a warm-up), in one run:
   the same lateness of a bare ``time.sleep`` loop (the raw sender below) in the same run,
   which shows what the machine's scheduler alone costs;
 - one-way setpoint latency, send stamp → receive stamp at the vehicle end: two probe vehicles
-  (a bare-socket process, :mod:`gcs.bench.link_peers`) are streamed to like the 100 others,
-  the first and the last in each tick; the send stamp is taken just before the link's
+  (a bare-socket process of their own, :mod:`gcs.bench.link_peers`) are streamed to like the
+  100 others, the first and the last in each tick; the send stamp is taken just before the link's
   ``sendto``. The peer: pymavlink's own ``udpout`` connection sending the same message from
-  its own process at 20 Hz, received by the same probe code. Ratios ours/raw at p50 and p99.
+  its own process at 20 Hz, 0.5 ms after each of our ticks starts (inside the same burst of
+  traffic), received by the same probe code. Ratios ours/raw at p50 and p99.
 
 Every process started here is stopped by its PID (the fleet through
 :class:`~gcs.runtime.supervisor.SimSupervisor`).
@@ -23,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import json
 import os
 import resource
@@ -37,12 +44,14 @@ from pathlib import Path
 import numpy as np
 
 from gcs.clock import SharedClock
+from gcs.errors import UserError
 from gcs.link import GroundLink, LinkConfig, sitl_api_url
 from gcs.link.mavlink_env import mavlink
 from gcs.runtime.supervisor import FleetLaunch, SimSupervisor
 
 SETPOINT_ID = mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 PROBE_SYSIDS = (250, 251)  # streamed first and last in each tick
+RAW_OFFSET_S = 0.0005  # the raw peer sends this long after each of our ticks starts
 QUIET = (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_VFR_HUD,
          mavlink.MAVLINK_MSG_ID_ALTITUDE, mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
          mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
@@ -57,6 +66,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--warmup", type=float, default=4.0)
     parser.add_argument("--rate", type=float, default=20.0, help="setpoint rate [Hz]")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    parser.add_argument("--gc-freeze", action="store_true",
+                        help="gc.collect() + gc.freeze() before the window (an experiment: how "
+                             "much of the jitter is the garbage collector's)")
+    parser.add_argument("--modes", default="sim,emulated",
+                        help="sim (sim-vehicle processes) and/or emulated (bare-socket "
+                             "vehicles from the probe process)")
 
 
 def _pcts(values, scale: float = 1.0) -> dict[str, float]:
@@ -122,7 +137,10 @@ def _stop(proc: subprocess.Popen | None) -> None:
             stream.close()
 
 
-async def _bench(args: argparse.Namespace, tmp: Path) -> dict:
+async def _bench(args: argparse.Namespace, tmp: Path, mode: str) -> dict:
+    """One run. ``mode`` "sim": the vehicles are sim-vehicle processes (sim-fleet);
+    "emulated": the probe process plays them with bare sockets (HEARTBEAT + 30 Hz
+    LOCAL_POSITION_NED each), which delivers the full inbound load however busy the machine."""
     n, first = args.vehicles, args.first_instance
     ids = [first + k + 1 for k in range(n)]
     urls = tuple(sitl_api_url(first + k) for k in range(n))
@@ -132,9 +150,13 @@ async def _bench(args: argparse.Namespace, tmp: Path) -> dict:
     spawn = np.array([[2.0 * (k // 10), 2.0 * (k % 10), 0.0] for k in range(n)])
     # The vehicles stand on the ground: their physics is not what is measured, so it runs at
     # 250/125 Hz to leave CPU for the ground station on a small machine.
-    sim_args = ("--mavlink-mode", "normal", "--physics-hz", "250", "--control-hz", "125")
-    sup = SimSupervisor(FleetLaunch(n, first, spawn, args.per_process, extra_args=sim_args), clock)
-    probe = raw = None
+    sim_args = ("--mavlink-mode", "normal", "--physics-hz", "250", "--control-hz", "125",
+                "--tick-hz", "30")
+    sup = None
+    if mode == "sim":
+        sup = SimSupervisor(FleetLaunch(n, first, spawn, args.per_process, extra_args=sim_args),
+                            clock)
+    probe = raw = emulator = None
     raw_port = _free_udp_port()
     window_s = args.seconds
     try:
@@ -146,15 +168,24 @@ async def _bench(args: argparse.Namespace, tmp: Path) -> dict:
         for sysid, port in zip(PROBE_SYSIDS, probe_ports, strict=True):
             probe_args += ["--sysid", str(sysid), "--gcs-port", str(port)]
         probe = _spawn_peer(*probe_args)
+        if sup is None:  # emulated: another process plays the fleet on the per-vehicle ports
+            emu_args = ["emulate", "--seconds", str(window_s + args.warmup + 120)]
+            for sysid, t in zip(ids, link.network.transports[2:], strict=True):
+                emu_args += ["--sysid", str(sysid), "--gcs-port", str(t.local_address[1])]
+            emulator = _spawn_peer(*emu_args)
         t_start = time.monotonic()
-        await asyncio.to_thread(sup.start, 60.0)
+        if sup is not None:
+            await asyncio.to_thread(sup.start, 60.0)
         await link.wait_for_vehicles(sysids=[*PROBE_SYSIDS, *ids], timeout_s=60)
         startup_s = time.monotonic() - t_start
         fleet = link.fleet(ids)
-        rates = await fleet.run(lambda v: v.set_message_interval(
-            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 30.0))
-        for msg_id in QUIET:
-            await fleet.run(lambda v, m=msg_id: v.set_message_interval(m, 0))
+        failed = 0
+        if sup is not None:  # the emulated vehicles already send 30 Hz and nothing else
+            rates = await fleet.run(lambda v: v.set_message_interval(
+                mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 30.0))
+            failed = len(rates.failed)
+            for msg_id in QUIET:
+                await fleet.run(lambda v, m=msg_id: v.set_message_interval(m, 0))
         stream = link.stream
         order = [PROBE_SYSIDS[0], *ids, PROBE_SYSIDS[1]]
         for s in order:
@@ -180,11 +211,19 @@ async def _bench(args: argparse.Namespace, tmp: Path) -> dict:
                 positions[0] += 1
 
         link.network.subscribe(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, count_position)
+        if args.gc_freeze:  # move everything allocated so far out of the collector's sight
+            gc.collect()
+            gc.freeze()
         lateness_from = len(stream.stats.lateness_s)
         sent_from = stream.stats.sent
         stamp_from = [len(s.stamps) for s in stamps]
+        # The raw peer sends RAW_OFFSET_S after each of our ticks starts: inside the burst of
+        # setpoints to 102 vehicles, so both paths meet the same contention.
+        period_ns = 1e9 / args.rate
+        phase_s = float(np.median(np.asarray(ticks[-40:], float) % period_ns)) / 1e9
         raw = _spawn_peer("raw", "--raw-port", str(raw_port), "--rate", str(args.rate),
-                          "--seconds", str(window_s), "--out", str(tmp / "raw.json"))
+                          "--seconds", str(window_s), "--out", str(tmp / "raw.json"),
+                          "--phase-s", repr(phase_s + RAW_OFFSET_S))
         ru0, w0, w0_ns = resource.getrusage(resource.RUSAGE_SELF), time.monotonic(), \
             time.monotonic_ns()
         await asyncio.sleep(window_s)
@@ -195,13 +234,16 @@ async def _bench(args: argparse.Namespace, tmp: Path) -> dict:
             if len(stream.stats.lateness_s) < stream.stats.lateness_s.maxlen else \
             list(stream.stats.lateness_s)[-int(window_s * args.rate):]
         sent = stream.stats.sent - sent_from
+        positions_in = positions[0]
         window_ticks = [t for t in ticks if t >= w0_ns]
         await asyncio.to_thread(raw.wait, 30)
     finally:
         await link.close()
-        await asyncio.to_thread(sup.stop)
+        if sup is not None:
+            await asyncio.to_thread(sup.stop)
         _stop(raw)
         _stop(probe)
+        _stop(emulator)
     received = json.loads((tmp / "probe.json").read_text())["received"]
     raw_sent = json.loads((tmp / "raw.json").read_text())
 
@@ -224,15 +266,16 @@ async def _bench(args: argparse.Namespace, tmp: Path) -> dict:
     last_lat = ours["last_in_tick"]["latency_us"]
     late_ms = _pcts(lateness, 1e3)
     report = {
-        "bench": "link",
         "vehicles": n,
+        "mode": mode,
+        "gc_freeze": bool(args.gc_freeze),
         "per_process": args.per_process,
         "window_s": round(wall, 3),
         "startup_s": round(startup_s, 2),
-        "rate_commands_failed": len(rates.failed),
+        "rate_commands_failed": failed,
         "gcs_cpu_fraction": round(cpu / wall, 4),
         "setpoints_out_hz_per_vehicle": round(sent / wall / (n + 2), 2),
-        "position_in_hz_per_vehicle": round(positions[0] / wall / n, 2),
+        "position_in_hz_per_vehicle": round(positions_in / wall / n, 2),
         "tick_lateness_ms": late_ms,
         "raw_timer_lateness_ms": _pcts([late for _, _, late in raw_sent], 1e3),
         "ours": ours,
@@ -270,10 +313,13 @@ def _tick_to_receive(ticks_ns: list[int], received: list[tuple[int, int]]) -> li
 
 
 def run(args: argparse.Namespace) -> int:
-    with tempfile.TemporaryDirectory(prefix="gcs-bench-link-") as tmp:
-        report = asyncio.run(_bench(args, Path(tmp)))
-    report["cpu_count"] = os.cpu_count()
-    report["load_avg_1m"] = round(os.getloadavg()[0], 2)
+    report: dict = {"bench": "link", "cpu_count": os.cpu_count()}
+    for mode in args.modes.split(","):
+        if mode not in ("sim", "emulated"):
+            raise UserError(f"--modes {args.modes!r}: expected sim and/or emulated")
+        with tempfile.TemporaryDirectory(prefix="gcs-bench-link-") as tmp:
+            report[mode] = asyncio.run(_bench(args, Path(tmp), mode))
+        report[mode]["load_avg_1m"] = round(os.getloadavg()[0], 2)
     text = json.dumps(report, indent=2)
     print(text)
     if args.out is not None:
