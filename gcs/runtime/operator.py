@@ -17,7 +17,6 @@ Ctrl-C means hold, the second land.
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import math
 from enum import Enum
@@ -194,9 +193,3 @@ async def _disarm_if_armed(vehicle) -> None:
         await vehicle.disarm()
         await vehicle.wait_for(lambda t: not t.armed, 5.0, "disarmed")
 
-
-async def hold_then_land(operator: Operator, latch_event: asyncio.Event) -> None:
-    """Helper for CLIs: hold now; land when ``latch_event`` is set (the second Ctrl-C)."""
-    (await operator.hold_all()).raise_first()
-    await latch_event.wait()
-    (await operator.land_all()).raise_first()

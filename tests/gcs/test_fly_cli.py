@@ -167,3 +167,45 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1, done.stderr
     assert re.search(message, lines[0])
+
+
+def test_no_sim_refuses_bad_failsafes_then_flies_and_never_stops_vehicles_it_did_not_start(
+        tmp_path):
+    from gcs.clock import SharedClock
+    from gcs.runtime.supervisor import FleetLaunch, SimSupervisor
+
+    path = scenario_copy(tmp_path, 92, **{
+        '  { kind = "formation", name = "arch", hold_s = 2.0 },\n': "",
+        '  { kind = "waypoints", name = "beyond", hold_s = 1.0 },\n': ""})
+    sc = load_scenario(path)
+    ours = SimSupervisor(FleetLaunch(4, 92, sc.fleet.spawn_ned_m, 4), SharedClock())
+    try:
+        ours.start()
+        refused = subprocess.run([GCS, "fly", str(path), "--no-sim"], capture_output=True,
+                                 text=True, timeout=60, cwd=tmp_path)
+        assert refused.returncode == 2, refused.stderr
+        lines = refused.stderr.strip().splitlines()
+        assert len(lines) == 1
+        assert "preflight refused" in lines[0]
+        assert "vehicle 93: COM_OBL_RC_ACT = 0" in lines[0]
+        assert ours.alive()
+
+        tlog = tmp_path / "nosim.tlog"
+        flown = subprocess.run([GCS, "fly", str(path), "--no-sim", "--failsafe", "set",
+                                "--tlog", str(tlog)], capture_output=True, text=True,
+                               timeout=90, cwd=tmp_path)
+        assert flown.returncode == 0, flown.stderr[-2000:]
+        summary = json.loads(flown.stdout.strip().splitlines()[-1])
+        assert summary["status"] == "ok"
+        assert "sim_pid" not in summary
+        assert [p["kind"] for p in summary["phases"]] == ["takeoff", "land"]
+        time.sleep(0.5)
+        assert ours.alive()  # sim-fleet exits when any of its vehicles dies
+        tracks, armed = read_tlog(tlog)
+        for sysid in sc.fleet.sysids:
+            assert tracks[sysid][:, 2].min() < -1.7
+            assert tracks[sysid][-1][2] > -0.15
+            assert armed[sysid] is False
+    finally:
+        ours.stop()
+    assert not ours.alive()
