@@ -1,7 +1,9 @@
 """Equal-level prioritised planning: every vehicle in one space-time table, none privileged.
 
 The order is a rule, not a user choice: longest own shortest path first (ties by index).
-Vehicles are planned one after another against the reservations of those before them. When a
+Vehicles are planned one after another against the reservations of those before them; the
+start cells of vehicles not planned yet are held for their first ``START_HOLD_TICKS`` ticks, so
+an earlier vehicle cannot sweep past a waiting vehicle before it can leave. When a
 vehicle finds no path, it is raised to the front of the order and the whole round is re-planned,
 while the time budget lasts; the best round (fewest failures, then lowest sum of costs) is
 returned, and failed vehicles are *reported* — they get no path, never a colliding one.
@@ -24,6 +26,9 @@ from gcs.global_planning.multi.sipp import GridPath, SearchStatus, sipp
 from gcs.global_planning.multi.spacetime_astar import spacetime_astar
 
 WEIGHT = 2.0  # heuristic weight of every search (1 = optimal per vehicle); see the docs
+
+
+START_HOLD_TICKS = 10  # vehicles not planned yet hold their start this long (see the docs)
 
 
 class MultiStatus(Enum):
@@ -121,12 +126,15 @@ def plan_prioritized(grid: MultiGrid, sep: CellSeparation, starts: Sequence[Cell
         rounds += 1
         seen_orders.add(tuple(order))
         table = ReservationTable(grid, sep, obstacles)
+        for i in order:
+            table.reserve_start(i, starts[i], START_HOLD_TICKS)
         paths: list[GridPath | None] = [None] * n
         failed: list[int] = []
         for i in order:
             if lbs[i] < 0:  # no path even alone: nothing to retry
                 failed.append(i)
                 continue
+            table.release_start(i)
             res = _search(planner, grid, table, starts[i], goals[i], max_expansions, deadline,
                           horizon, weight, fields[i])
             expansions += res.expansions
@@ -135,6 +143,7 @@ def plan_prioritized(grid: MultiGrid, sep: CellSeparation, starts: Sequence[Cell
                 paths[i] = res
             else:
                 failed.append(i)
+                table.reserve_start(i, starts[i], START_HOLD_TICKS)  # it stays where it is
                 if res.status is SearchStatus.BUDGET and time.perf_counter() > deadline:
                     failed.extend(j for j in order if paths[j] is None and j not in failed)
                     break

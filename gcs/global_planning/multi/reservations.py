@@ -188,13 +188,16 @@ class ReservationTable:
         # Exact move checks scan every reserved vehicle of a tick (numba kernel below):
         # _ent[k, i] = (x, y, z, mx, my, mz) of the i-th vehicle moving/waiting in tick k,
         # _holds[i] = (x, y, z, t_hold) of a vehicle holding its goal from tick t_hold on.
-        self._ent = np.zeros((64, 16, 6), np.int32)
+        self._ent = np.zeros((64, 16, 7), np.int32)  # column 6: the agent
         self._cnt = np.zeros(64, np.int32)
         self._n_ticks = 0
         self._holds = np.zeros((16, 4), np.int32)
         self._n_holds = 0
         self._tab = np.frombuffer(sep.table, np.uint8)
         self.paths: dict[int, tuple[int, list[Cell]]] = {}
+        # Start cells of vehicles not planned yet, held for their first ticks (reserve_start).
+        self._pending: dict[int, tuple[list[int], int]] = {}
+        self._pending_marks: dict[int, dict[int, tuple[int, int]]] = {}
 
     @property
     def last_tick(self) -> int:
@@ -249,7 +252,8 @@ class ReservationTable:
             self._grow(t_end, int(self._cnt[ticks].max()) + 1)
             rows = self._cnt[ticks]
             self._ent[ticks, rows, :3] = p[:n_moves]
-            self._ent[ticks, rows, 3:] = moves
+            self._ent[ticks, rows, 3:6] = moves
+            self._ent[ticks, rows, 6] = agent
             self._cnt[ticks] += 1
             self._n_ticks = max(self._n_ticks, t_end)
         if self._n_holds == len(self._holds):
@@ -257,12 +261,49 @@ class ReservationTable:
         self._holds[self._n_holds] = (*p[-1], t_end)
         self._n_holds += 1
 
+    def reserve_start(self, agent: int, cell: Cell, ticks: int) -> None:
+        """Hold ``cell`` for ``agent`` (not planned yet) during ticks 0 … ``ticks``, so that
+        vehicles planned before it do not sweep past its start before it can leave."""
+        if agent in self._pending or agent in self.paths:
+            raise ValueError(f"agent {agent} already has a reservation")
+        sep, shape = self.sep, self.grid.shape
+        fp = np.asarray(cell, np.int64)[None, :] + sep.footprint
+        flats = _flat(fp[_in_grid(fp, shape)], shape).tolist()
+        for f in flats:
+            self._pending_marks.setdefault(f, {})[agent] = (0, 2 * ticks)
+            self._cache.pop(f, None)
+        self._grow(ticks, 0)
+        ks = np.arange(ticks)
+        self._grow(ticks, int(self._cnt[ks].max()) + 1)
+        rows = self._cnt[ks]
+        self._ent[ks, rows] = (*cell, 0, 0, 0, agent)
+        self._cnt[ks] += 1
+        self._n_ticks = max(self._n_ticks, ticks)
+        self._pending[agent] = (flats, ticks)
+
+    def release_start(self, agent: int) -> None:
+        """Drop ``agent``'s start hold (before planning it); no-op without one."""
+        got = self._pending.pop(agent, None)
+        if got is None:
+            return
+        flats, ticks = got
+        for f in flats:
+            self._pending_marks[f].pop(agent, None)
+            self._cache.pop(f, None)
+        for k in range(ticks):
+            n = int(self._cnt[k])
+            hit = np.flatnonzero(self._ent[k, :n, 6] == agent)
+            for i in hit[::-1]:
+                self._ent[k, i] = self._ent[k, n - 1]
+                n -= 1
+            self._cnt[k] = n
+
     def _grow(self, n_ticks: int, per_tick: int) -> None:
         t_cap, n_cap, _ = self._ent.shape
         if n_ticks <= t_cap and per_tick <= n_cap:
             return
         t_new, n_new = max(t_cap, 2 * n_ticks), max(n_cap, 2 * per_tick)
-        ent = np.zeros((t_new, n_new, 6), np.int32)
+        ent = np.zeros((t_new, n_new, 7), np.int32)
         ent[:t_cap, :n_cap] = self._ent
         cnt = np.zeros(t_new, np.int32)
         cnt[:t_cap] = self._cnt
@@ -276,6 +317,9 @@ class ReservationTable:
         if got is not None:
             return got
         own = self._marks.get(flat)
+        pend = self._pending_marks.get(flat)
+        if pend:
+            own = (own or []) + list(pend.values())
         if own is None:  # only obstacles here: their intervals are shared by every table
             got = self.obstacles.cache.get(flat)
             if got is None:
