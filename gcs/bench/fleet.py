@@ -9,8 +9,11 @@ ticks, late ticks (a tick starting more than half a period after its deadline), 
 bank was behind the clock at each tick, skipped simulated time, and its CPU time.
 
 Reported per layout: late-tick fraction, lateness p50/p99, behind p50/p99, CPU per vehicle
-(% of one core), total cores used, telemetry messages received per second; and the ratio
-batched / per-process of CPU per vehicle at equal N. A layout is *real time* when no simulated
+(% of one core), total cores used, telemetry datagrams received per second; CPU per vehicle
+per *simulated* second (robust to a loaded machine: a starved process skips simulated time)
+and the vehicles per core that projects to; and the ratio batched / per-process of CPU per
+vehicle at equal N. The machine's load average is reported: other work on the cores makes the
+real-time figures pessimistic. A layout is *real time* when no simulated
 time was skipped and the bank was behind by less than 3 ticks at the 99th percentile. JSON out.
 """
 
@@ -156,6 +159,10 @@ def _aggregate(vehicles: int, per_process: int, reports: list[dict], sink: _Sink
     wall = max(r["wall_s"] for r in reports)
     behind_p99 = max(r["behind_p99_s"] for r in reports)
     skipped = sum(r["skipped_sim_s"] for r in reports)
+    # Simulated vehicle-seconds actually computed (speedup 1): a starved process skips time,
+    # so CPU per simulated second is what a vehicle needs, not what it was given.
+    simulated = sum(r["vehicles"] * (r["wall_s"] - r["skipped_sim_s"]) for r in reports)
+    need = cpu / max(simulated, 1e-9)
     return {
         "vehicles": vehicles,
         "per_process": per_process,
@@ -168,6 +175,8 @@ def _aggregate(vehicles: int, per_process: int, reports: list[dict], sink: _Sink
         "skipped_sim_s": round(skipped, 3),
         "cpu_cores": round(cpu / wall, 3),
         "cpu_per_vehicle_pct": round(100.0 * cpu / wall / vehicles, 2),
+        "cpu_per_vehicle_per_sim_s_pct": round(100.0 * need, 2),
+        "projected_vehicles_per_core": round(1.0 / need, 1),
         "telemetry_datagrams_per_s": round(sink.datagrams / received_s),
         "telemetry_kbytes_per_s": round(sink.bytes / received_s / 1e3, 1),
         "real_time": skipped == 0.0 and behind_p99 < 3 * TICK_S,
@@ -194,6 +203,9 @@ def run(args: argparse.Namespace) -> int:
             trials.append(single)
             ratios.append({
                 "vehicles": n,
+                "cpu_per_sim_s_batched_over_single": round(
+                    batched["cpu_per_vehicle_per_sim_s_pct"]
+                    / max(single["cpu_per_vehicle_per_sim_s_pct"], 1e-9), 3),
                 "cpu_per_vehicle_batched_over_single": round(
                     batched["cpu_per_vehicle_pct"] / max(single["cpu_per_vehicle_pct"], 1e-9),
                     3),
