@@ -10,20 +10,20 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from gcs.local_planning.blend import LocalPlanner  # noqa: E402
-from gcs.local_planning.model import DoubleIntegrator  # noqa: E402
-from gcs.local_planning.planes import (  # noqa: E402
+from gcs.local_planning.blend import LocalPlanner
+from gcs.local_planning.model import DoubleIntegrator
+from gcs.local_planning.planes import (
     NeighbourObservation,
     ObstacleObservation,
     neighbour_planes,
     obstacle_planes,
 )
-from gcs.model.separation import SeparationSpec  # noqa: E402
-from gcs.model.trajectory import Trajectory  # noqa: E402
-from gcs.model.world import MovingObstacle, PathMode  # noqa: E402
+from gcs.model.separation import SeparationSpec
+from gcs.model.trajectory import Trajectory
+from gcs.model.world import MovingObstacle, PathMode
 
 OUT = Path(__file__).resolve().parent
 SPEC = SeparationSpec()
