@@ -91,8 +91,10 @@ def plot_plan(out_png: Path, world: World, start_ned_m: np.ndarray, goal_ned_m: 
         if len(p) == 0:
             continue
         col = PATH_COLOURS[k % len(PATH_COLOURS)]
-        ax3.plot(p[:, 1], p[:, 0], -p[:, 2], color=col, lw=2, label=label)
-        ax2.plot(p[:, 1], p[:, 0], color=col, lw=2, label=label, zorder=3)
+        # Later paths thinner and dashed, so paths that coincide stay visible.
+        lw, ls = max(3.5 - 0.8 * k, 1.0), ("-", "--", "-.", ":")[k % 4]
+        ax3.plot(p[:, 1], p[:, 0], -p[:, 2], color=col, lw=lw, ls=ls, label=label)
+        ax2.plot(p[:, 1], p[:, 0], color=col, lw=lw, ls=ls, label=label, zorder=3)
     s, g = np.asarray(start_ned_m, float), np.asarray(goal_ned_m, float)
     for ax_pts, marker, col, name in ((s, "o", "k", "start"), (g, "*", "gold", "goal")):
         ax3.scatter([ax_pts[1]], [ax_pts[0]], [-ax_pts[2]], marker=marker, c=col, s=80,
