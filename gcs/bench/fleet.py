@@ -36,7 +36,6 @@ from pathlib import Path
 from gcs.errors import UserError
 from sim_vehicle.autopilot.mav import Codec, mavlink
 
-TICK_S = 0.01  # sim-vehicle's default tick (100 Hz)
 START_TIMEOUT_S = 60.0
 
 
@@ -50,6 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="wall time each layout runs [s] (default 6)")
     parser.add_argument("--max-single", type=int, default=32,
                         help="skip the one-process-per-vehicle layout above this N (default 32)")
+    parser.add_argument("--mavlink-mode", choices=("onboard", "normal"), default="onboard",
+                        help="telemetry rates of the vehicles (default onboard, PX4's API link)")
+    parser.add_argument("--tick-hz", type=float, default=100.0,
+                        help="vehicles' autopilot loop rate (default 100)")
 
 
 def _sizes(text: str) -> list[int]:
@@ -101,10 +104,10 @@ class _Sink:
 
 
 def _start(first: int, count: int, sink: _Sink, seconds: float, stats: Path,
-           epoch: float) -> subprocess.Popen:
+           epoch: float, extra: list[str]) -> subprocess.Popen:
     args = [sys.executable, "-m", "sim_vehicle.cli", "--instance", str(first), "--count",
             str(count), "--epoch", repr(epoch), "--run-for", str(seconds), "--stats-json",
-            str(stats)]
+            str(stats), *extra]
     for k in range(count):
         n = first + k
         args += ["--bind-port", "0", "--peer-port", str(sink.port),
@@ -112,7 +115,8 @@ def _start(first: int, count: int, sink: _Sink, seconds: float, stats: Path,
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _run_layout(vehicles: int, per_process: int, seconds: float, workdir: Path) -> dict:
+def _run_layout(vehicles: int, per_process: int, seconds: float, workdir: Path,
+                extra: list[str]) -> dict:
     sink = _Sink()
     procs: list[subprocess.Popen] = []
     stats_files: list[Path] = []
@@ -122,7 +126,7 @@ def _run_layout(vehicles: int, per_process: int, seconds: float, workdir: Path) 
             stats = workdir / f"n{vehicles}-k{per_process}-{first}.json"
             stats_files.append(stats)
             procs.append(_start(first, min(per_process, vehicles - first), sink, seconds,
-                                stats, epoch))
+                                stats, epoch, extra))
         deadline = time.monotonic() + START_TIMEOUT_S
         for proc in procs:
             line = proc.stdout.readline() if time.monotonic() < deadline else ""
@@ -179,7 +183,6 @@ def _aggregate(vehicles: int, per_process: int, reports: list[dict], sink: _Sink
         "projected_vehicles_per_core": round(1.0 / need, 1),
         "telemetry_datagrams_per_s": round(sink.datagrams / received_s),
         "telemetry_kbytes_per_s": round(sink.bytes / received_s / 1e3, 1),
-        "real_time": skipped == 0.0 and behind_p99 < 3 * TICK_S,
     }
 
 
@@ -189,16 +192,20 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--processes {args.processes}: must be >= 1")
     if not (math.isfinite(args.seconds) and args.seconds >= 1.0):
         raise UserError(f"--seconds {args.seconds!r}: must be >= 1")
+    if not (math.isfinite(args.tick_hz) and args.tick_hz > 0):
+        raise UserError(f"--tick-hz {args.tick_hz!r}: must be > 0")
+    extra = ["--mavlink-mode", args.mavlink_mode, "--tick-hz", repr(args.tick_hz)]
     trials = []
     ratios = []
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         for n in sizes:
-            batched = _run_layout(n, math.ceil(n / args.processes), args.seconds, Path(tmp))
+            batched = _run_layout(n, math.ceil(n / args.processes), args.seconds, Path(tmp),
+                                  extra)
             batched["layout"] = "batched"
             trials.append(batched)
             if n > args.max_single:
                 continue
-            single = _run_layout(n, 1, args.seconds, Path(tmp))
+            single = _run_layout(n, 1, args.seconds, Path(tmp), extra)
             single["layout"] = "process_per_vehicle"
             trials.append(single)
             ratios.append({
@@ -212,6 +219,9 @@ def run(args: argparse.Namespace) -> int:
                 "late_tick_fraction_batched": batched["late_tick_fraction"],
                 "late_tick_fraction_single": single["late_tick_fraction"],
             })
+    tick_s = 1.0 / args.tick_hz
+    for t in trials:
+        t["real_time"] = t["skipped_sim_s"] == 0.0 and t["behind_p99_ms"] < 3e3 * tick_s
     capacity = {layout: max([t["vehicles"] for t in trials
                              if t["layout"] == layout and t["real_time"]], default=0)
                 for layout in ("batched", "process_per_vehicle")}
@@ -221,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
                     "load_avg_1min": round(os.getloadavg()[0], 2)},
         "seconds_per_layout": args.seconds,
         "batched_processes": args.processes,
-        "telemetry": "PX4 onboard rates (sim-vehicle default)",
+        "telemetry": f"PX4 {args.mavlink_mode} rates, tick {args.tick_hz:g} Hz",
         "trials": trials,
         "ratios": ratios,
         "real_time_capacity_measured": capacity,
