@@ -22,8 +22,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 
-import numpy as np
-
 from gcs.global_planning.multi.cells import MOVES, MultiGrid
 from gcs.global_planning.multi.heuristic import UNREACHABLE
 from gcs.global_planning.multi.reservations import (
@@ -67,11 +65,6 @@ class GridPath:
     @property
     def arrival(self) -> int:
         return self.t0 + len(self.cells) - 1
-
-    @property
-    def length_cells(self) -> float:
-        c = np.asarray(self.cells, float)
-        return float(np.linalg.norm(np.diff(c, axis=0), axis=1).sum()) if len(c) > 1 else 0.0
 
 
 def start_heuristic(heuristic: Sequence[int] | None, s_flat: int, start: Cell,
@@ -197,10 +190,3 @@ def _unwind(parent: dict[int, tuple[int, int, Cell]], key: int) -> list[Cell]:
         cells.extend([cells[-1]] * (t_dep - t_now))
         cells.append(cell)
     return cells
-
-
-def shortest_ticks(grid: MultiGrid, start: Cell, goal: Cell, table: ReservationTable) -> GridPath:
-    """The vehicle's own shortest path, ignoring other vehicles (an empty table with the same
-    obstacles): the lower bound for sums of costs and makespans."""
-    empty = ReservationTable(grid, table.sep, table.obstacles)
-    return sipp(grid, empty, start, goal)
