@@ -294,7 +294,9 @@ class TreeSearch:
                    "stop_reason": stop_reason})
         g = self.best_goal_parent()
         if g >= 0:
-            path = np.vstack([tree.path_to(g), self.goal[None, :]])
+            path = tree.path_to(g)
+            if np.linalg.norm(path[-1] - self.goal) > 0.0:  # a goal sample may sit on it
+                path = np.vstack([path, self.goal[None, :]])
             return PlanResult.success(PlannerStatus.EXACT, path, stats)
         i, dist = tree.index.nearest(self.goal)
         tol = self.problem.goal_tolerance_m

@@ -121,6 +121,7 @@ def test_returned_segments_keep_the_clearance_from_the_exact_primitives(planner_
         np.testing.assert_array_equal(p[-1], pb.goal_ned_m)
         assert res.cost_m == pytest.approx(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
         assert res.cost_m >= pb.straight_line_m
+        assert np.all(np.linalg.norm(np.diff(p, axis=0), axis=1) > 0)  # no repeated points
         tol = 1e-3
         for a, b in itertools.pairwise(p):
             assert np.linalg.norm(b - a) <= planner_cls().config["step_m"] + 1e-9
