@@ -111,6 +111,37 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="budget of the space-time A* peer per instance, s")
     parser.add_argument("--width", type=float, default=40.0, dest="width_m",
                         help="world width (east), m")
+    parser.add_argument("--crossing-png", dest="crossing_png",
+                        help="also draw the paper's two-vehicle conflict experiment (Fig 2): "
+                             "independent A* vs the multi-vehicle planner, to this PNG")
+
+
+def crossing_figure(out_png: str) -> dict:
+    """Two vehicles whose own shortest paths cross mid-way, planned alone and together."""
+    from gcs.global_planning.multi.plots import plot_mission
+    from gcs.global_planning.multi.reservations import ReservationTable
+    from gcs.global_planning.multi.sipp import sipp
+
+    world = World(Bounds(np.array([0.0, 0.0, -6.0]), np.array([12.0, 12.0, 0.0])))
+    grid = build_multi_grid(world, SPEC, RES_M, MARGIN_M)
+    sep = CellSeparation(SPEC, RES_M, MARGIN_M)
+    mid = grid.shape[2] // 2
+    starts = [(0, 11, mid), (11, 0, mid)]
+    goals = [(grid.shape[0] - 1, 11, mid), (11, grid.shape[1] - 1, mid)]
+    tick_s = 1.5 * math.sqrt(3) * RES_M / VMAX_M_S
+    empty = ReservationTable(grid, sep)
+    alone = [sipp(grid, empty, s, g).cells for s, g in zip(starts, goals, strict=True)]
+    plan = plan_prioritized(grid, sep, starts, goals)
+    together = [p.cells for p in plan.paths if p is not None]
+    out = {}
+    for name, paths in (("independent_astar", alone), ("multi_sipp", together)):
+        trajs = trajectories(0.0, tick_s, path_knots(grid, paths), Parametrisation.EXACT)
+        v = verify(trajs, SPEC, world)
+        out[name] = {"conflicts": len(v.conflicts), "min_separation_ratio": v.min_ratio}
+        path = out_png if name == "multi_sipp" else out_png.replace(".png", "_alone.png")
+        plot_mission(path, world, trajs, title=f"{name}: min separation ratio "
+                     f"{v.min_ratio:.2f}, {len(v.conflicts)} conflicting pair(s)")
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -175,6 +206,7 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
     out = {
         "bench": "multi",
+        "crossing": crossing_figure(args.crossing_png) if args.crossing_png else None,
         "command": "gcs bench multi --agents " + ",".join(map(str, counts))
                    + f" --seeds {args.seeds} --json",
         "machine": {"python": platform.python_version(), "platform": platform.platform(),
