@@ -1,28 +1,35 @@
-"""``gcs worker SCENARIO --vehicles IDS --connect ENDPOINT``: a local-planning worker process.
+"""``gcs worker SCENARIO --plan FILE --vehicles IDS --connect ENDPOINT``: a planning worker.
 
 Runs MPC + APF (gcs.workers.local_worker) for the vehicles ``IDS`` (sysids, e.g. ``1-14`` or
-``1,3,5``) of a flight: it connects as a Zenoh client to the ground station's router
+``1,3,5``): it joins the swarm bus as a Zenoh client of the ground station's router
 (``tcp/127.0.0.1:7447`` by default; another machine's address for a remote worker), reads the
-states, obstacles, references and mission window there, and publishes the trajectories. It
-needs the scenario file (separation, static obstacles for the field) but no clock: it plans at
-the time stamps of the states. Prints one JSON line ``{"event": "ready", ...}`` once
-subscribed, and one ``{"event": "stopped", ...}`` with its statistics on SIGTERM/SIGINT.
+states, obstacles and other vehicles' trajectories there and publishes its vehicles'
+trajectories. Its vehicles' global references come from the plan file (plan time τ) and the
+mission offset (shared time = τ + offset): ``--offset`` if known in advance, else the first
+line on stdin, ``{"offset_s": ...}`` — how ``gcs fly`` hands it over once the fleet has taken
+off. It needs the scenario file (separation, static obstacles) but no clock: it plans at the
+time stamps of the states. Prints ``{"event": "ready", ...}`` once subscribed and declared
+alive, ``{"event": "stopped", ...}`` with its statistics on SIGTERM/SIGINT.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
+import sys
 import threading
 from pathlib import Path
 
 import numpy as np
 
+from gcs.bus import BusConfig, BusMode
+from gcs.bus.zenoh_bus import ZenohBus
 from gcs.config import load_scenario
 from gcs.errors import UserError
-from gcs.workers.bus import ZenohBus
 from gcs.workers.local_worker import DEFAULT_RATE_HZ, LocalWorker, run_worker
+from gcs.workers.plan_file import load_references, shifted
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -43,42 +50,66 @@ def parse_ids(text: str) -> list[int]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", type=Path, help="scenario TOML (the flight's)")
+    p.add_argument("--plan", type=Path, required=True,
+                   help="plan file written by gcs fly (global references, plan time)")
     p.add_argument("--vehicles", required=True, help="sysids to plan for, e.g. 1-14 or 1,3,5")
     p.add_argument("--connect", default=DEFAULT_ENDPOINT,
                    help="Zenoh endpoint of the ground station's router (default %(default)s)")
+    p.add_argument("--offset", type=float, default=None,
+                   help="mission offset, shared s (default: read {\"offset_s\": ...} on stdin)")
+    p.add_argument("--speedup", type=float, default=1.0,
+                   help="simulated seconds per wall second of the flight (default 1)")
     p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ,
                    help="planning ticks per shared-clock second (default %(default)s)")
     p.add_argument("--max-wall-s", type=float, default=24 * 3600.0,
                    help="stop after this many wall seconds (default one day)")
 
 
+def _offset(args: argparse.Namespace) -> float:
+    if args.offset is not None:
+        value = args.offset
+    else:
+        line = sys.stdin.readline()
+        try:
+            value = float(json.loads(line)["offset_s"])
+        except (ValueError, KeyError, TypeError):
+            raise UserError(f"stdin: expected {{\"offset_s\": NUMBER}}, got {line!r}") from None
+    if not math.isfinite(value):
+        raise UserError(f"mission offset {value!r} must be finite")
+    return value
+
+
 def run(args: argparse.Namespace) -> int:
     if not (np.isfinite(args.rate) and 0 < args.rate <= 100):
         raise UserError(f"--rate {args.rate!r}: must be in (0, 100] Hz")
+    if not (np.isfinite(args.speedup) and args.speedup > 0):
+        raise UserError(f"--speedup {args.speedup!r}: must be a positive number")
     scenario = load_scenario(args.scenario)
     ids = parse_ids(args.vehicles)
     unknown = sorted(set(ids) - set(scenario.fleet.sysids))
     if unknown:
-        raise UserError(f"--vehicles: {unknown} are not sysids of {scenario.path} "
-                        f"({min(scenario.fleet.sysids)}-{max(scenario.fleet.sysids)})")
-    worker = LocalWorker(ids, scenario.separation, scenario.world.obstacles)
+        raise UserError(f"--vehicles: {unknown} are not sysids of {scenario.path}")
+    plan = load_references(args.plan, ids)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
+    name = f"local-{ids[0]}-{ids[-1]}"
+    bus = ZenohBus(BusConfig(fleet=scenario.name, mode=BusMode.CLIENT, connect=(args.connect,)))
     try:
-        bus = ZenohBus("client", connect=(args.connect,))
-    except Exception as exc:  # zenoh raises its own ZError on a bad or unreachable endpoint
-        raise UserError(f"--connect {args.connect!r}: {exc}") from None
-    try:
-        stats = run_worker(worker, bus, scenario.name, stop, args.rate, args.max_wall_s,
-                           on_ready=lambda: print(json.dumps({"event": "ready", "vehicles": ids}),
-                                                  flush=True))
+        print(json.dumps({"event": "loaded", "vehicles": ids}), flush=True)
+        offset = _offset(args)
+        refs = {s: shifted(plan[s], offset) for s in ids}
+        worker = LocalWorker(refs, scenario.separation, scenario.world.obstacles)
+        stats = run_worker(worker, bus, name, stop, args.rate, args.speedup, args.max_wall_s,
+                           on_ready=lambda: print(json.dumps({"event": "ready", "name": name,
+                                                              "vehicles": ids}), flush=True))
+        rejected = bus.stats().rejected
     finally:
         bus.close()
     walls = np.array(stats.plan_wall_s) if stats.plan_wall_s else np.zeros(1)
-    print(json.dumps({"event": "stopped", "vehicles": ids, "ticks": stats.ticks,
+    print(json.dumps({"event": "stopped", "name": name, "vehicles": ids, "ticks": stats.ticks,
                       "plans": stats.plans, "fallbacks": stats.fallbacks,
-                      "dropped_messages": stats.dropped_messages,
+                      "rejected_samples": rejected,
                       "tick_wall_ms_median": round(1e3 * float(np.median(walls)), 3),
                       "tick_wall_ms_p99": round(1e3 * float(np.percentile(walls, 99)), 3)}),
           flush=True)

@@ -1,7 +1,7 @@
 """Link ↔ bus: vehicle states out, local trajectories in (on the link's event loop).
 
 Out: every ``period`` (default 20 Hz of shared time) each vehicle's latest telemetry becomes a
-:class:`~gcs.model.vehicle.VehicleState` on ``swarm/<fleet>/vehicle/<id>/state``; the same
+:class:`~gcs.model.vehicle.VehicleState` on the bus (``publish_state``); the same
 positions are recorded (:class:`FlightRecord`) for the flown-separation report.
 
 In: a worker's trajectory for vehicle ``id`` goes into that vehicle's
@@ -25,9 +25,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gcs.bus import SwarmBus, VehicleTrajectory
 from gcs.model.trajectory import Setpoint, Trajectory
-from gcs.workers import messages as msg
-from gcs.workers.bus import Bus
 
 if TYPE_CHECKING:
     from gcs.link.link import GroundLink
@@ -86,25 +85,25 @@ class FlightRecord:
 class Bridge:
     """Publishes states of ``sysids`` and routes their trajectories into guided references."""
 
-    def __init__(self, link: GroundLink, bus: Bus, fleet: str, sysids: list[int],
+    def __init__(self, link: GroundLink, bus: SwarmBus, sysids: list[int],
                  period_s: float = STATE_PERIOD_S) -> None:
-        self.link, self.bus, self.fleet = link, bus, fleet
+        self.link, self.bus = link, bus
         self.sysids = list(sysids)
         self.period_s = period_s
         self.guided: dict[int, GuidedReference] = {}
         self.history: list[GuidedReference] = []  # every one installed (for the report)
         self.record = FlightRecord()
         self.received = 0
-        self.dropped = 0
         self._task: asyncio.Task | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
-        bus.subscribe(msg.trajectory_key(fleet, "*"), self._on_trajectory)
+        self._subscription = bus.subscribe_trajectories(self._on_trajectory)
 
     def start(self) -> None:
         self._loop = asyncio.get_running_loop()
         self._task = self._loop.create_task(self._run())
 
     async def stop(self) -> None:
+        self._subscription.close()
         if self._task is not None:
             self._task.cancel()
             await asyncio.gather(self._task, return_exceptions=True)
@@ -123,13 +122,9 @@ class Bridge:
         """Stop installing worker trajectories (another phase owns the references now)."""
         self.guided.clear()
 
-    def _on_trajectory(self, key: str, payload: bytes) -> None:
-        try:
-            sysid, traj = msg.decode_trajectory(payload)
-        except msg.WireError as exc:
-            self.dropped += 1
-            log.debug("dropped %s: %s", key, exc)
-            return
+    def _on_trajectory(self, message: VehicleTrajectory) -> None:
+        """On the bus's thread: swap the trajectory in (one attribute store), nothing more."""
+        sysid, traj = message.vehicle_id, message.trajectory
         guided = self.guided.get(sysid)
         if guided is None:
             return
@@ -152,8 +147,7 @@ class Bridge:
                     or not np.all(np.isfinite(snap.vel_ned_m_s))):
                 continue
             row[k] = snap.pos_ned_m
-            self.bus.publish(msg.state_key(self.fleet, sysid),
-                             msg.encode_state(snap.to_vehicle_state()))
+            self.bus.publish_state(snap.to_vehicle_state())
         self.record.t_s.append(self.link.clock.now_s())
         self.record.pos_ned_m.append(row)
 

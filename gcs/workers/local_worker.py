@@ -1,15 +1,17 @@
 """A local-planning worker: MPC (eq.11) + APF (eq.12/13) for the vehicles assigned to it.
 
-It keeps the newest vehicle states (all vehicles), moving-obstacle states, its vehicles'
-global references (the mission plan, on the shared clock) and the other vehicles' published
-local trajectories, all from the bus. Every tick (default 10 Hz of shared time) it plans each
-of its vehicles whose reference is active at the tick time and publishes the predicted
-trajectory (N+1 samples, dt apart) on the vehicle's ``trajectory`` key.
+Inputs, all from the swarm bus (:mod:`gcs.bus`) except the references: the newest vehicle
+states (all vehicles), moving-obstacle states, the other vehicles' published local
+trajectories, and — from the plan file — its own vehicles' global references on the shared
+clock. Every tick (default 10 Hz of shared time) it plans each of its vehicles whose reference
+is active at the tick time and publishes the predicted trajectory (N+1 samples, dt apart) with
+``publish_trajectory``. A vehicle's reference covers exactly the part of the mission the
+workers fly, so outside it the worker is idle.
 
-Time. A tick is planned at ``t`` = the newest vehicle-state time stamp it has (the shared clock
-as the ground station read it), not at this machine's clock: a worker on another machine
-needs no epoch. Every state and obstacle is carried to ``t`` at its own velocity (they are at
-most one telemetry period old), so all vehicles of a tick are planned from one instant.
+Time. A tick is planned at ``t`` = the newest vehicle-state time stamp (the shared clock as
+the ground station read it), not at this machine's clock: a worker on another machine needs no
+epoch. Every state and obstacle is carried to ``t`` at its own velocity (they are at most one
+telemetry period old), so all vehicles of a tick are planned from one instant.
 
 :class:`LocalWorker` is pure (no I/O, no clock); :func:`run_worker` wires it to a bus.
 """
@@ -22,16 +24,18 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from gcs.bus import SwarmBus
 from gcs.local_planning.blend import LocalPlanner
 from gcs.local_planning.mpc import LocalPlan
 from gcs.local_planning.params import ApfParams, MpcParams
 from gcs.local_planning.planes import NeighbourObservation, NeighbourTable, ObstacleObservation
-from gcs.model.geometry import Shape
+from gcs.model.geometry import Cylinder, Shape, Sphere
+from gcs.model.obstacle import ObstacleState
 from gcs.model.separation import SeparationSpec
 from gcs.model.trajectory import Trajectory
 from gcs.model.vehicle import VehicleState
-from gcs.workers import messages as msg
-from gcs.workers.bus import Bus
 
 log = logging.getLogger(__name__)
 
@@ -45,25 +49,26 @@ class WorkerStats:
     ticks: int = 0
     plans: int = 0
     fallbacks: int = 0
-    dropped_messages: int = 0
     plan_wall_s: list[float] = field(default_factory=list)  # per tick, all vehicles
 
 
 class LocalWorker:
     """Local planners for ``vehicle_ids``; feed it messages, call :meth:`tick`."""
 
-    def __init__(self, vehicle_ids: list[int], spec: SeparationSpec,
+    def __init__(self, references: dict[int, Trajectory], spec: SeparationSpec,
                  static_obstacles: tuple[Shape, ...] = (), mpc: MpcParams | None = None,
                  apf: ApfParams | None = None) -> None:
-        self.vehicle_ids = list(vehicle_ids)
+        self.vehicle_ids = sorted(references)
+        self.references = dict(references)
         self.mpc_params = mpc or MpcParams()
         self.planners = {v: LocalPlanner(self.mpc_params, apf, spec, static_obstacles, v)
                          for v in self.vehicle_ids}
+        self._static = static_observations(static_obstacles)
+        self._static_xy = np.array([o.pos_ned_m[:2] for o in self._static]).reshape(-1, 2)
+        self._static_r = np.array([o.radius_m for o in self._static])
         self.states: dict[int, VehicleState] = {}
-        self.obstacles: dict[str, msg.ObstacleState] = {}
-        self.references: dict[int, Trajectory] = {}
+        self.obstacles: dict[str, ObstacleState] = {}
         self.published: dict[int, Trajectory] = {}  # everyone's newest local trajectory
-        self.window: msg.MissionWindow | None = None
         self.stats = WorkerStats()
 
     # ------------------------------------------------------------ inputs
@@ -72,18 +77,21 @@ class LocalWorker:
         if old is None or state.t_s >= old.t_s:
             self.states[state.vehicle_id] = state
 
-    def on_obstacle(self, obstacle: msg.ObstacleState) -> None:
+    def on_obstacle(self, obstacle: ObstacleState) -> None:
         self.obstacles[obstacle.name] = obstacle
-
-    def on_reference(self, vehicle_id: int, reference: Trajectory) -> None:
-        if vehicle_id in self.planners:
-            self.references[vehicle_id] = reference
 
     def on_trajectory(self, vehicle_id: int, trajectory: Trajectory) -> None:
         self.published[vehicle_id] = trajectory
 
-    def on_window(self, window: msg.MissionWindow) -> None:
-        self.window = window
+    def update(self, states: dict[int, VehicleState], obstacles: dict[str, ObstacleState],
+               trajectories: dict[int, Trajectory]) -> None:
+        """Take the bus's latest values (other vehicles' trajectories only: ours are newer)."""
+        for state in states.values():
+            self.on_state(state)
+        self.obstacles.update(obstacles)
+        for v, traj in trajectories.items():
+            if v not in self.planners:
+                self.published[v] = traj
 
     # ------------------------------------------------------------ one tick
     def tick_time(self) -> float | None:
@@ -95,7 +103,7 @@ class LocalWorker:
         """Plan every own vehicle with a fresh state and an active reference at ``t_s``."""
         t = self.tick_time() if t_s is None else t_s
         self.stats.ticks += 1
-        if t is None or self.window is None or not self.window.active(t):
+        if t is None:
             return {}
         states, obstacles_now = dict(self.states), dict(self.obstacles)  # bus threads write
         fresh = {v: s for v, s in states.items() if t - s.t_s <= STATE_STALE_S}
@@ -113,62 +121,69 @@ class LocalWorker:
             ref = self.references.get(v)
             if v not in fresh or ref is None or not ref.t_start_s <= t <= ref.t_end_s:
                 continue
-            plan = self.planners[v].step(t, pos[v], fresh[v].vel_ned_m_s, ref, obstacles, table)
+            near = obstacles + self._static_near(pos[v])
+            plan = self.planners[v].step(t, pos[v], fresh[v].vel_ned_m_s, ref, near, table)
+            self.stats.plans += 1
+            if plan.status.is_fallback:
+                # Braking off the plan would break the global plan's separation from the
+                # vehicles that keep flying it: publish nothing, the bridge falls back to the
+                # verified global reference within STALE_S.
+                self.stats.fallbacks += 1
+                continue
             out[v] = plan
             self.published[v] = plan.trajectory
-            self.stats.plans += 1
-            self.stats.fallbacks += plan.status.is_fallback
         if out:
             self.stats.plan_wall_s.append(time.perf_counter() - start)
         return out
+
+    def _static_near(self, pos_ned_m: np.ndarray) -> list[ObstacleObservation]:
+        """Static cylinders / spheres within the MPC's plane range (horizontally) of a vehicle:
+        they get planes too (zero velocity), not only the field's repulsion."""
+        if not self._static:
+            return []
+        gap = np.hypot(*(self._static_xy - pos_ned_m[:2]).T) - self._static_r
+        return [self._static[i] for i in np.nonzero(gap < self.mpc_params.plane_range_m)[0]]
 
     def _published(self, vehicle_id: int, t_s: float) -> Trajectory | None:
         traj = self.published.get(vehicle_id)
         return None if traj is None or traj.expired(t_s) else traj
 
 
+def static_observations(shapes: tuple[Shape, ...]) -> list[ObstacleObservation]:
+    """Vertical cylinders and spheres as still obstacle observations (boxes: field only)."""
+    out = []
+    for shape in shapes:
+        if isinstance(shape, Cylinder):
+            base = np.array([*shape.centre_ne_m, shape.z_bottom_ned_m])
+            out.append(ObstacleObservation(base, np.zeros(3), shape.radius_m,
+                                           shape.z_bottom_ned_m - shape.z_top_ned_m))
+        elif isinstance(shape, Sphere):
+            out.append(ObstacleObservation(shape.centre_ned_m, np.zeros(3), shape.radius_m))
+    return out
+
+
 # ------------------------------------------------------------ on a bus
-def attach(worker: LocalWorker, bus: Bus, fleet: str) -> None:
-    """Subscribe ``worker`` to the fleet's states, obstacles, trajectories, references and
-    mission window. Callbacks may run on the bus's threads: they only replace dict entries."""
-
-    def guarded(decode, handle):
-        def callback(key: str, payload: bytes) -> None:
-            try:
-                handle(key, decode(payload))
-            except msg.WireError as exc:
-                worker.stats.dropped_messages += 1
-                log.debug("dropped %s: %s", key, exc)
-        return callback
-
-    bus.subscribe(msg.state_key(fleet, "*"), guarded(msg.decode_state,
-                                                     lambda k, s: worker.on_state(s)))
-    bus.subscribe(msg.obstacle_key(fleet, "*"), guarded(msg.decode_obstacle,
-                                                        lambda k, o: worker.on_obstacle(o)))
-    bus.subscribe(msg.trajectory_key(fleet, "*"),
-                  guarded(msg.decode_trajectory, lambda k, vt: worker.on_trajectory(*vt)))
-    bus.subscribe(msg.reference_key(fleet, "*"),
-                  guarded(msg.decode_trajectory, lambda k, vt: worker.on_reference(*vt)))
-    bus.subscribe(msg.mission_key(fleet), guarded(msg.decode_window,
-                                                  lambda k, w: worker.on_window(w)))
-
-
-def run_worker(worker: LocalWorker, bus: Bus, fleet: str, stop: threading.Event,
-               rate_hz: float = DEFAULT_RATE_HZ, max_wall_s: float = 24 * 3600.0,
+def run_worker(worker: LocalWorker, bus: SwarmBus, name: str, stop: threading.Event,
+               rate_hz: float = DEFAULT_RATE_HZ, speedup: float = 1.0,
+               max_wall_s: float = 24 * 3600.0,
                on_ready: Callable[[], None] | None = None) -> WorkerStats:
-    """Tick at ``rate_hz`` of shared time (wall period = 1 / (rate · speedup), the speedup
-    from the mission window) until ``stop`` is set or ``max_wall_s`` passed; publish plans.
-    ``on_ready`` is called once the subscriptions are declared."""
-    attach(worker, bus, fleet)
+    """Tick at ``rate_hz`` of shared time (wall period 1 / (rate · speedup)) until ``stop`` is
+    set or ``max_wall_s`` passed, publishing plans; liveliness token ``name`` while running.
+    ``on_ready`` is called once the subscriptions and the token are declared."""
+    bus.subscribe_states()
+    bus.subscribe_obstacles()
+    bus.subscribe_trajectories()
+    bus.declare_worker(name)
     if on_ready is not None:
         on_ready()
     deadline = time.monotonic() + max_wall_s
+    period = 1.0 / (rate_hz * speedup)
     next_tick = time.monotonic()
     while not stop.is_set() and time.monotonic() < deadline:
-        speedup = worker.window.speedup if worker.window is not None else 1.0
-        next_tick += 1.0 / (rate_hz * speedup)
+        next_tick += period
+        worker.update(bus.latest_states(), bus.latest_obstacles(), bus.latest_trajectories())
         for v, plan in worker.tick().items():
-            bus.publish(msg.trajectory_key(fleet, v), msg.encode_trajectory(v, plan.trajectory))
+            bus.publish_trajectory(v, plan.trajectory)
         delay = next_tick - time.monotonic()
         if delay < 0:  # late: skip the missed ticks, do not bunch
             next_tick = time.monotonic()

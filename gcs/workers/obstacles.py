@@ -12,19 +12,19 @@ from __future__ import annotations
 
 import asyncio
 
+from gcs.bus import SwarmBus
 from gcs.clock import SharedClock
+from gcs.model.obstacle import ObstacleState
 from gcs.model.world import MovingObstacle
-from gcs.workers import messages as msg
-from gcs.workers.bus import Bus
 
 OBSTACLE_PERIOD_S = 0.1
 
 
-def observe(obstacle: MovingObstacle, t_s: float, offset_s: float = 0.0) -> msg.ObstacleState:
+def observe(obstacle: MovingObstacle, t_s: float, offset_s: float = 0.0) -> ObstacleState:
     """``obstacle`` at shared time ``t_s`` (seconds), its scripted clock reading
     ``t_s − offset_s``: position, velocity, size, stamped ``t_s``."""
     tau = t_s - offset_s
-    return msg.ObstacleState(obstacle.name, t_s, obstacle.position_at(tau),
+    return ObstacleState(obstacle.name, t_s, obstacle.position_at(tau),
                              obstacle.velocity_at(tau), obstacle.radius_m, obstacle.height_m)
 
 
@@ -34,9 +34,9 @@ class ObstaclePublisher:
     The obstacles' scripted clock is ``shared time − offset_s`` (the mission plan's clock: the
     plan avoided them at plan times); the states carry shared-clock time stamps."""
 
-    def __init__(self, bus: Bus, fleet: str, obstacles: tuple[MovingObstacle, ...],
+    def __init__(self, bus: SwarmBus, obstacles: tuple[MovingObstacle, ...],
                  clock: SharedClock, period_s: float = OBSTACLE_PERIOD_S) -> None:
-        self.bus, self.fleet, self.obstacles, self.clock = bus, fleet, obstacles, clock
+        self.bus, self.obstacles, self.clock = bus, obstacles, clock
         self.period_s = period_s
         self.offset_s = 0.0
         self.published = 0
@@ -45,8 +45,7 @@ class ObstaclePublisher:
     def publish_once(self) -> None:
         t = self.clock.now_s()
         for o in self.obstacles:
-            self.bus.publish(msg.obstacle_key(self.fleet, o.name),
-                             msg.encode_obstacle(observe(o, t, self.offset_s)))
+            self.bus.publish_obstacle(observe(o, t, self.offset_s))
             self.published += 1
 
     def start(self) -> None:

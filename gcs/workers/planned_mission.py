@@ -3,13 +3,15 @@
 ``PlannedMission(link, scenario, sysids, operator).run()`` (the link already up, the vehicles
 discovered and through preflight):
 
-1. plans the whole mission (``plan_mission``; refuses to fly a plan that is not verified) and
-   opens the bus: a Zenoh router on a loopback port, the bridge (states out, trajectories in),
-   and ``workers`` ``gcs worker`` processes (contiguous groups of sysids);
+1. plans the whole mission (``plan_mission``; refuses to fly a plan that is not verified),
+   writes the part the workers fly (τ₀ … handover) to a plan file, opens the swarm bus as a
+   Zenoh router on a loopback port with the bridge (states out, trajectories in) and starts
+   ``workers`` ``gcs worker`` processes (contiguous groups of sysids), which load meanwhile;
 2. takes off with the autopilot (arm, takeoff, climb), switches to offboard and glides to the
    plan's position at the end of its climb τ₀;
-3. starts the mission clock: plan time τ is shared time τ + offset. It publishes the mission
-   window and each vehicle's global reference (the plan, shifted) and starts the moving
+3. starts the mission clock: plan time τ is shared time τ + offset. It hands the offset to
+   the workers (their stdin), gives the bridge each vehicle's global reference (the plan from
+   τ₀, shifted; before it starts the vehicles hold its first point) and starts the moving
    obstacles on that clock — the plan avoided them at plan times, so their scripted time is
    plan time; before the mission clock starts they are not published;
 4. flies: the bridge streams each vehicle's worker trajectory (fresh), else its global
@@ -27,22 +29,25 @@ import asyncio
 import logging
 import math
 import socket
+import tempfile
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gcs.bus import BusConfig, BusMode
+from gcs.bus.zenoh_bus import ZenohBus
 from gcs.config.types import PhaseKind, Scenario
 from gcs.errors import UserError
 from gcs.global_planning.multi.mission import MissionPlan, MissionStatus, plan_mission
 from gcs.model.trajectory import Trajectory
 from gcs.runtime.legs import StraightLinePlanner
 from gcs.runtime.operator import Operator
-from gcs.workers import messages as msg
 from gcs.workers.bridge import Bridge, Source
-from gcs.workers.bus import ZenohBus
 from gcs.workers.obstacles import ObstaclePublisher
+from gcs.workers.plan_file import save_references, shifted, window
 from gcs.workers.processes import WorkerPool, split_ids
 from gcs.workers.report import flight_report
 
@@ -53,8 +58,7 @@ log = logging.getLogger(__name__)
 
 CLIMB_TOL_M = 0.3
 ARRIVE_TOL_M = 0.3
-LEAD_S = 1.0  # shared seconds between publishing the window and the mission clock's τ₀
-REPUBLISH_S = 2.0  # window + references again (workers that joined late)
+LEAD_S = 1.0  # shared seconds between handing out the offset and the mission clock's τ₀
 SLACK_WALL_S = 15.0
 DEFAULT_WORKERS = 2
 DEFAULT_RATE_HZ = 10.0
@@ -118,71 +122,76 @@ class PlannedMission:
             raise PlannedMissionError(f"{self.scenario.path}: the mission plan is "
                                       f"{self.plan.status.value}; not flying it")
         endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-        bus = ZenohBus("router", listen=(endpoint,))
-        fleet = self.scenario.name
-        bridge = Bridge(self.link, bus, fleet, self.sysids)
-        obstacles = ObstaclePublisher(bus, fleet, self.scenario.world.moving, self.link.clock)
-        pool = WorkerPool(self.scenario.path, split_ids(self.sysids, self.n_workers), endpoint,
-                          self.rate_hz)
-        try:
-            bridge.start()
-            await asyncio.to_thread(pool.start)
-            self.report["worker_pids"] = pool.pids
-            await self._fly(bus, bridge, obstacles, pool)
-        finally:
-            await obstacles.stop()
-            await bridge.stop()
-            self.report["worker_stats"] = await asyncio.to_thread(pool.stop)
-            bus.close()
-            self._finish_report(bridge)
+        bus = ZenohBus(BusConfig(fleet=self.scenario.name, mode=BusMode.ROUTER,
+                                 listen=(endpoint,)))
+        bridge = Bridge(self.link, bus, self.sysids)
+        obstacles = ObstaclePublisher(bus, self.scenario.world.moving, self.link.clock)
+        with tempfile.TemporaryDirectory(prefix="gcs-plan-") as tmp:
+            plan_path = Path(tmp) / "plan.npz"
+            tau0, tau_end = self._window()
+            save_references(plan_path, {s: window(self.plan.trajectories[k], tau0, tau_end)
+                                        for k, s in enumerate(self.sysids)})
+            pool = WorkerPool(self.scenario.path, plan_path,
+                              split_ids(self.sysids, self.n_workers), endpoint, self.rate_hz,
+                              self.link.clock.speedup)
+            try:
+                bridge.start()
+                starting = asyncio.get_running_loop().run_in_executor(None, pool.start)
+                await self._fly(bridge, obstacles, pool, starting, tau0, tau_end)
+            finally:
+                await obstacles.stop()
+                await bridge.stop()
+                self.report["worker_stats"] = await asyncio.to_thread(pool.stop)
+                bus.close()
+                self._finish_report(bridge)
         return self.result
 
-    # ------------------------------------------------------------ phases
-    async def _fly(self, bus: ZenohBus, bridge: Bridge, obstacles: ObstaclePublisher,
-                   pool: WorkerPool) -> None:
-        plan, sc, clock = self.plan, self.scenario, self.link.clock
-        takeoff = next((leg for leg in plan.legs if leg.kind == PhaseKind.TAKEOFF.value), None)
+    def _window(self) -> tuple[float, float]:
+        """Plan times [τ₀, handover] the workers fly: from the end of the climb to the start
+        of the landing descent."""
+        takeoff = next((leg for leg in self.plan.legs if leg.kind == PhaseKind.TAKEOFF.value),
+                       None)
         if takeoff is None:
-            raise PlannedMissionError(f"{sc.path}: the mission has no takeoff phase")
-        tau0 = takeoff.t_end_s
+            raise PlannedMissionError(f"{self.scenario.path}: the mission has no takeoff phase")
+        return takeoff.t_end_s, _handover_time(self.plan, self.scenario)
+
+    # ------------------------------------------------------------ phases
+    async def _fly(self, bridge: Bridge, obstacles: ObstaclePublisher, pool: WorkerPool,
+                   starting: asyncio.Future, tau0: float, tau_end: float) -> None:
+        plan, sc, clock = self.plan, self.scenario, self.link.clock
+        takeoff = next(p for p in sc.mission.phases if p.kind is PhaseKind.TAKEOFF)
         start = time.monotonic()
-        await self._takeoff(sc.mission.phases[takeoff.phase].height_m,
-                            {s: plan.trajectories[k].sample(tau0).pos_ned_m
-                             for k, s in enumerate(self.sysids)})
+        await self._takeoff(takeoff.height_m, {s: plan.trajectories[k].sample(tau0).pos_ned_m
+                                               for k, s in enumerate(self.sysids)})
         self.result.phases.append(PlannedPhase("takeoff", None, time.monotonic() - start))
+        await starting  # the workers have loaded (WorkerStartError otherwise)
+        self.report["worker_pids"] = pool.pids
         # The mission clock.
         self.offset_s = clock.now_s() + LEAD_S - tau0
-        tau_end = _handover_time(plan, sc)
-        window = msg.MissionWindow(self.offset_s, tau0 + self.offset_s,
-                                   tau_end + self.offset_s, clock.speedup)
-        refs = {s: _shifted(plan.trajectories[k], self.offset_s)
+        refs = {s: shifted(window(plan.trajectories[k], tau0), self.offset_s)
                 for k, s in enumerate(self.sysids)}
-        self._publish_plan(bus, window, refs)
+        bridge.guide(refs)
         obstacles.offset_s = self.offset_s
         obstacles.start()
-        bridge.guide(refs)
-        republish = asyncio.get_running_loop().create_task(self._republish(bus, window, refs))
-        try:
-            for leg in plan.legs:
-                if leg.kind not in (PhaseKind.FORMATION.value, PhaseKind.WAYPOINTS.value):
-                    continue
-                phase = sc.mission.phases[leg.phase]
-                start = time.monotonic()
-                await self._until(leg.t_end_s + phase.hold_s - 0.2)
-                error = self._error_at(leg.t_end_s)
-                self.result.phases.append(PlannedPhase(leg.kind, leg.target,
-                                                       time.monotonic() - start, error))
+        await asyncio.to_thread(pool.begin, self.offset_s)
+        for leg in plan.legs:
+            if leg.kind not in (PhaseKind.FORMATION.value, PhaseKind.WAYPOINTS.value):
+                continue
+            phase = sc.mission.phases[leg.phase]
             start = time.monotonic()
-            await self._until(tau_end)
-        finally:
-            republish.cancel()
+            await self._until(leg.t_end_s + phase.hold_s - 0.2)
+            error = self._error_at(leg.t_end_s)
+            self.result.phases.append(PlannedPhase(leg.kind, leg.target,
+                                                   time.monotonic() - start, error))
+        start = time.monotonic()
+        await self._until(tau_end)
         bridge.release()
         land = next((p for p in sc.mission.phases if p.kind is PhaseKind.LAND), None)
         if land is not None:
             if land.targets_ned_m is not None:
                 # The plan assigned the spots (Hungarian): land each on the one it flew above.
-                self.operator.landing_ne_m = {s: refs[s].sample(window.end_s).pos_ned_m[:2]
-                                              for s in self.sysids}
+                self.operator.landing_ne_m = {s: refs[s].sample(tau_end + self.offset_s)
+                                              .pos_ned_m[:2] for s in self.sysids}
             (await self.operator.land_all(timeout_s=clock.wall_seconds(30.0)
                                           + SLACK_WALL_S)).raise_first()
             self.result.landed = True
@@ -207,19 +216,6 @@ class PlannedMission:
         wall = clock.wall_seconds(self.glide.duration_s(here, climb_to)) + SLACK_WALL_S
         (await fleet.wait_for(lambda s: np.linalg.norm(s.pos_ned_m - climb_to[s.sysid])
                               < ARRIVE_TOL_M, wall, "at the plan's start")).raise_first()
-
-    def _publish_plan(self, bus: ZenohBus, window: msg.MissionWindow,
-                      refs: dict[int, Trajectory]) -> None:
-        fleet = self.scenario.name
-        bus.publish(msg.mission_key(fleet), msg.encode_window(window))
-        for s, ref in refs.items():
-            bus.publish(msg.reference_key(fleet, s), msg.encode_trajectory(s, ref))
-
-    async def _republish(self, bus: ZenohBus, window: msg.MissionWindow,
-                         refs: dict[int, Trajectory]) -> None:
-        while True:
-            await asyncio.sleep(self.link.clock.wall_seconds(REPUBLISH_S))
-            self._publish_plan(bus, window, refs)
 
     async def _until(self, tau_s: float) -> None:
         """Sleep until plan time ``tau_s`` on the mission clock."""
@@ -255,7 +251,3 @@ class PlannedMission:
                                                      "min_static_clearance_m",
                                                      "min_moving_clearance_m")}
 
-
-def _shifted(traj: Trajectory, offset_s: float) -> Trajectory:
-    return Trajectory(traj.t_s + offset_s, traj.pos_ned_m, traj.vel_ned_m_s, traj.acc_ned_m_s2,
-                      traj.yaw_rad)

@@ -42,6 +42,7 @@ class WorkerProcess:
     vehicles: list[int]
     proc: subprocess.Popen
     stats: dict = field(default_factory=dict)
+    pending: bytes = b""  # stdout read past the last expected line
 
     @property
     def pid(self) -> int:
@@ -51,35 +52,51 @@ class WorkerProcess:
 @dataclass
 class WorkerPool:
     scenario_path: Path
+    plan_path: Path
     groups: list[list[int]]
     endpoint: str
     rate_hz: float
+    speedup: float = 1.0
     workers: list[WorkerProcess] = field(default_factory=list)
 
     def command(self, vehicles: list[int]) -> list[str]:
         exe = Path(sys.executable).with_name("gcs")
-        return [str(exe), "worker", str(self.scenario_path),
-                "--vehicles", ",".join(str(v) for v in vehicles),
-                "--connect", self.endpoint, "--rate", repr(self.rate_hz)]
+        return [str(exe), "worker", str(self.scenario_path), "--plan", str(self.plan_path),
+                "--vehicles", ",".join(str(v) for v in vehicles), "--connect", self.endpoint,
+                "--rate", repr(self.rate_hz), "--speedup", repr(self.speedup)]
 
     def start(self, timeout_s: float = READY_TIMEOUT_S) -> WorkerPool:
+        """Start every worker; return once each has loaded (WorkerStartError otherwise)."""
         try:
             for vehicles in self.groups:
-                proc = subprocess.Popen(self.command(vehicles), stdout=subprocess.PIPE,
-                                        stderr=subprocess.PIPE, start_new_session=True)
+                proc = subprocess.Popen(self.command(vehicles), stdin=subprocess.PIPE,
+                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                        start_new_session=True)
                 self.workers.append(WorkerProcess(vehicles, proc))
-            deadline = time.monotonic() + timeout_s
-            for w in self.workers:
-                line = _read_line(w.proc, deadline)
-                if json.loads(line or b"{}").get("event") != "ready":
-                    err = w.proc.stderr.read().decode(errors="replace").strip() if \
-                        w.proc.poll() is not None and w.proc.stderr else ""
-                    last = err.splitlines()[-1] if err else f"no ready line within {timeout_s} s"
-                    raise WorkerStartError(f"gcs worker for vehicles {w.vehicles}: {last}")
+            self._expect("loaded", timeout_s)
         except BaseException:
             self.stop()
             raise
         return self
+
+    def begin(self, offset_s: float, timeout_s: float = READY_TIMEOUT_S) -> None:
+        """Hand every worker the mission offset; return once each is planning."""
+        line = (json.dumps({"offset_s": offset_s}) + "\n").encode()
+        for w in self.workers:
+            assert w.proc.stdin is not None
+            w.proc.stdin.write(line)
+            w.proc.stdin.flush()
+        self._expect("ready", timeout_s)
+
+    def _expect(self, event: str, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        for w in self.workers:
+            line, w.pending = _read_line(w.proc, deadline, w.pending)
+            if json.loads(line or b"{}").get("event") != event:
+                err = w.proc.stderr.read().decode(errors="replace").strip() if \
+                    w.proc.poll() is not None and w.proc.stderr else ""
+                last = err.splitlines()[-1] if err else f"no {event} line within {timeout_s} s"
+                raise WorkerStartError(f"gcs worker for vehicles {w.vehicles}: {last}")
 
     @property
     def pids(self) -> list[int]:
@@ -100,7 +117,7 @@ class WorkerPool:
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(w.proc.pid, signal.SIGKILL)  # the session we created for it
                 out, _ = w.proc.communicate(timeout=5.0)
-            for line in (out or b"").splitlines():
+            for line in (w.pending + (out or b"")).splitlines():
                 with contextlib.suppress(ValueError):
                     info = json.loads(line)
                     if info.get("event") == "stopped":
@@ -108,21 +125,23 @@ class WorkerPool:
         return [w.stats for w in self.workers]
 
 
-def _read_line(proc: subprocess.Popen, deadline: float) -> bytes:
-    """One line of ``proc``'s stdout by ``deadline`` (b"" on timeout or exit)."""
+def _read_line(proc: subprocess.Popen, deadline: float, pending: bytes = b""
+               ) -> tuple[bytes, bytes]:
+    """One line of ``proc``'s stdout by ``deadline`` (b"" on timeout or exit) and the bytes
+    read beyond it."""
     assert proc.stdout is not None
     fd = proc.stdout.fileno()
-    pending = b""
     with selectors.DefaultSelector() as sel:
         sel.register(fd, selectors.EVENT_READ)
         while b"\n" not in pending:
             left = deadline - time.monotonic()
             if left <= 0:
-                return b""
+                return b"", pending
             if not sel.select(min(left, 0.5)):
                 continue
             chunk = os.read(fd, 4096)
             if not chunk:  # the process closed its stdout (exited)
-                return pending
+                return b"", pending
             pending += chunk
-    return pending.split(b"\n", 1)[0]
+    line, _, rest = pending.partition(b"\n")
+    return line, rest

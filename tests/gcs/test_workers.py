@@ -1,0 +1,229 @@
+"""gcs.workers pure logic: the guided reference's fallbacks, the local worker (reference span,
+staleness, ownership, static planes, braking fallbacks withheld, a head-on pair kept apart in
+closed loop over an in-memory swarm bus), plan files and windows, the flight report against
+brute force, the obstacles' clock, id splitting.
+
+Budget: < 10 s.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gcs.bus import MemoryBus, MemoryNetwork
+from gcs.commands.worker import parse_ids
+from gcs.errors import UserError
+from gcs.local_planning.model import DoubleIntegrator
+from gcs.local_planning.params import MpcParams
+from gcs.model.geometry import Cylinder
+from gcs.model.separation import SeparationSpec
+from gcs.model.trajectory import Trajectory
+from gcs.model.vehicle import VehicleState
+from gcs.model.world import Bounds, MovingObstacle, PathMode, World
+from gcs.workers.bridge import GuidedReference, Source
+from gcs.workers.local_worker import LocalWorker
+from gcs.workers.obstacles import observe
+from gcs.workers.plan_file import PlanFileError, load_references, save_references, shifted, window
+from gcs.workers.processes import split_ids
+from gcs.workers.report import flight_report
+
+SPEC = SeparationSpec()
+
+
+def _line(start, end, t0, duration, samples=41):
+    t = np.linspace(t0, t0 + duration, samples)
+    a, b = np.asarray(start, float), np.asarray(end, float)
+    pos = a + (b - a) * ((t - t0) / duration)[:, None]
+    vel = np.tile((b - a) / duration, (samples, 1))
+    return Trajectory(t, pos, vel, np.zeros((samples, 3)))
+
+
+# ------------------------------------------------------------ plan files
+def test_plan_file_round_trip_and_window(tmp_path):
+    ref = _line([0, 0, -2], [10, 0, -2], 0.0, 10.0, samples=11)
+    path = tmp_path / "plan.npz"
+    save_references(path, {3: ref})
+    back = load_references(path, [3])[3]
+    np.testing.assert_array_equal(back.t_s, ref.t_s)
+    np.testing.assert_array_equal(back.pos_ned_m, ref.pos_ned_m)
+    with pytest.raises(PlanFileError, match="no reference for vehicle 4"):
+        load_references(path, [4])
+    cut = window(ref, 2.5, 7.25)
+    assert (cut.t_start_s, cut.t_end_s) == (2.5, 7.25)
+    for t in (2.5, 3.0, 5.1, 7.25):  # a straight line: the window is the same curve
+        np.testing.assert_allclose(cut.sample(t).pos_ned_m, ref.sample(t).pos_ned_m, atol=1e-12)
+    later = shifted(cut, 100.0)
+    np.testing.assert_allclose(later.sample(105.1).pos_ned_m, ref.sample(5.1).pos_ned_m)
+    with pytest.raises(ValueError, match="empty window"):
+        window(ref, 11.0)
+
+
+# ------------------------------------------------------------ guided reference
+@settings(max_examples=50)
+@given(st.floats(0, 30), st.floats(0, 3))
+def test_guided_reference_uses_fresh_local_else_global(t, age):
+    glob = _line([0, 0, -2], [20, 0, -2], 0.0, 20.0)
+    local = _line([0, 1, -2], [2, 1, -2], t - age, 2.0, samples=21)
+    g = GuidedReference(glob, stale_s=0.5)
+    g.local = local
+    sp = g.sample(t)
+    if age <= 0.5:
+        np.testing.assert_array_equal(sp.pos_ned_m, local.sample(t).pos_ned_m)
+        assert g.samples[Source.LOCAL] == 1
+    else:
+        np.testing.assert_array_equal(sp.pos_ned_m, glob.sample(t).pos_ned_m)
+        assert g.samples[Source.GLOBAL] == 1
+    assert not g.expired(t) or (t > 20.0 and age > 0.5)
+
+
+def test_guided_reference_expires_only_when_both_do():
+    g = GuidedReference(_line([0, 0, -2], [1, 0, -2], 0.0, 1.0), stale_s=0.5)
+    assert not g.expired(0.5)
+    assert g.expired(1.5)  # no local, global over → the stream holds
+    g.local = _line([1, 0, -2], [1.5, 0, -2], 1.4, 2.0)
+    assert not g.expired(1.5)
+    assert g.expired(2.5)  # local planned 1.1 s ago: stale
+
+
+# ------------------------------------------------------------ the worker
+def _state(vid, t, pos, vel):
+    return VehicleState(vid, t, np.asarray(pos, float), np.asarray(vel, float))
+
+
+def test_worker_plans_its_vehicles_inside_their_reference_span_from_fresh_states():
+    w = LocalWorker({1: _line([0, 0, -2], [10, 0, -2], 2.0, 6.0)}, SPEC)
+    w.on_state(_state(1, 1.0, [1, 0, -2], [1, 0, 0]))
+    w.on_state(_state(2, 1.0, [5, 5, -2], [0, 0, 0]))
+    assert w.tick() == {}  # t = 1.0 is before the reference starts
+    w.on_state(_state(2, 3.0, [5, 5, -2], [0, 0, 0]))  # tick time 3.0; vehicle 1 is 2 s old
+    assert w.tick() == {}
+    w.on_state(_state(1, 3.0, [3, 0, -2], [1, 0, 0]))
+    plans = w.tick()
+    assert list(plans) == [1]  # never vehicle 2: not ours
+    assert plans[1].trajectory.t_start_s == 3.0
+    w.on_state(_state(1, 8.5, [8, 0, -2], [1, 0, 0]))
+    assert w.tick() == {}  # past the reference's end: idle
+
+
+def test_static_cylinders_get_planes_and_braking_fallbacks_are_withheld():
+    tree = Cylinder(np.array([5.0, 0.0]), 0.5, z_top_ned_m=-10.0, z_bottom_ned_m=0.0)
+    ref = _line([0, 1.2, -2], [10, 1.2, -2], 0.0, 10.0)  # 0.7 m beside the tree
+    drifting = _state(1, 4.0, [4.2, 1.0, -2], [1.0, -1.5, 0])  # pushed off, towards it
+    clearance = {}
+    for shapes in ((tree,), ()):
+        w = LocalWorker({1: ref}, SPEC, shapes)
+        w.on_state(drifting)
+        plan = w.tick()[1]
+        clearance[len(shapes)] = float(np.min(tree.signed_distance(plan.trajectory.pos_ned_m)))
+    safe = SPEC.vehicle_radius_m + MpcParams().obstacle_margin_m
+    assert clearance[0] < safe - 0.2  # without its plane the MPC would cut the corner
+    assert clearance[1] >= safe - 0.03
+    w.on_state(_state(1, 4.1, [np.nan, 0, -2], [1, 0, 0]))  # a state the MPC cannot use
+    assert w.tick() == {}  # the braking fallback is not published
+    assert w.stats.fallbacks == 1
+
+
+def test_two_workers_keep_a_head_on_pair_separated_in_closed_loop():
+    """Each vehicle's reference flies straight through the other's (oracle: they would meet
+    at ratio ~0); two workers on their own buses, seeing each other's trajectories and the
+    states over the shared in-memory network, keep ratio ≥ 1."""
+    refs = {1: _line([-6, 0.05, -3], [6, 0.05, -3], 0.0, 12.0),
+            2: _line([6, -0.05, -3], [-6, -0.05, -3], 0.0, 12.0)}
+    ref_gap = min(float(SPEC.ratio(refs[1].sample(t).pos_ned_m, refs[2].sample(t).pos_ned_m))
+                  for t in np.arange(0, 12, 0.05))
+    assert ref_gap < 0.2
+    net = MemoryNetwork()
+    ground = MemoryBus(net, "f")
+    ground.subscribe_trajectories()
+    workers = []
+    for v in refs:
+        bus = MemoryBus(net, "f")
+        for sub in (bus.subscribe_states, bus.subscribe_obstacles, bus.subscribe_trajectories):
+            sub()
+        workers.append((LocalWorker({v: refs[v]}, SPEC), bus))
+    dt = 0.1
+    model = DoubleIntegrator(dt)
+    x = {v: np.r_[ref.pos_ned_m[0], ref.vel_ned_m_s[0]] for v, ref in refs.items()}
+    worst = math.inf
+    for i in range(int(13 / dt)):
+        t = i * dt
+        for v in refs:
+            ground.publish_state(_state(v, t, x[v][:3], x[v][3:]))
+        for w, bus in workers:
+            w.update(bus.latest_states(), bus.latest_obstacles(), bus.latest_trajectories())
+            for v, plan in w.tick().items():
+                bus.publish_trajectory(v, plan.trajectory)
+        trajs = ground.latest_trajectories()
+        for v in refs:
+            traj = trajs[v] if trajs[v].t_start_s == t else refs[v]
+            x[v] = model.rollout(x[v], traj.acc_ned_m_s2[:1])[1]
+        worst = min(worst, float(SPEC.ratio(x[1][:3], x[2][:3])))
+    assert worst >= 1.0
+    np.testing.assert_allclose(x[1][:3], [6, 0.05, -3], atol=0.3)
+    np.testing.assert_allclose(x[2][:3], [-6, -0.05, -3], atol=0.3)
+    assert all(w.stats.fallbacks == 0 for w, _ in workers)
+
+
+# ------------------------------------------------------------ the report
+def test_flight_report_matches_brute_force():
+    rng = np.random.default_rng(4)
+    t = np.arange(30) * 0.1
+    pos = rng.uniform([-3, -3, -4], [3, 3, -0.5], size=(30, 5, 3))
+    pos[7, 2] = np.nan  # an unknown position is skipped
+    tree = Cylinder(np.array([0.0, 0.0]), 0.5, z_top_ned_m=-10.0, z_bottom_ned_m=0.0)
+    ball = MovingObstacle("ball", 0.5, np.array([[-3.0, 0, -2], [3.0, 0, -2]]), 2.0,
+                          PathMode.PINGPONG)
+    world = World(Bounds(np.array([-5.0, -5, -10]), np.array([5.0, 5, 0])), (tree,), (ball,))
+    rep = flight_report(t, pos, SPEC, world, obstacle_offset_s=1.0, moving_from_s=0.5, chunk=7)
+    sep = contact = static = moving = math.inf
+    for i in range(len(t)):
+        for a in range(5):
+            pa = pos[i, a]
+            if np.any(np.isnan(pa)):
+                continue
+            static = min(static, float(tree.signed_distance(pa[None])[0]))
+            if t[i] >= 0.5:
+                c = ball.position_at(t[i] - 1.0)
+                moving = min(moving, float(np.linalg.norm(pa - c)) - 0.5)
+            for b in range(a + 1, 5):
+                pb = pos[i, b]
+                if np.any(np.isnan(pb)):
+                    continue
+                dh, dz = np.hypot(*(pa - pb)[:2]), abs(pa[2] - pb[2])
+                sep = min(sep, max(dh / 0.8, dz / 1.5))
+                contact = min(contact, max(dh / 0.5, dz / 1.5))
+    assert rep["min_separation_ratio"] == pytest.approx(sep)
+    assert rep["min_contact_ratio"] == pytest.approx(contact)
+    assert rep["min_static_clearance_m"] == pytest.approx(static)
+    assert rep["min_moving_clearance_m"] == pytest.approx(moving)
+
+
+def test_obstacles_run_on_the_mission_clock():
+    ball = MovingObstacle("ball", 0.5, np.array([[0.0, 0, -2], [10.0, 0, -2]]), 1.0,
+                          PathMode.STOP)
+    o = observe(ball, 12.0, offset_s=10.0)
+    assert o.t_s == 12.0
+    np.testing.assert_allclose(o.pos_ned_m, [2.0, 0, -2])
+    np.testing.assert_allclose(o.vel_ned_m_s, [1.0, 0, 0], atol=1e-6)
+
+
+# ------------------------------------------------------------ ids
+@given(st.lists(st.integers(1, 200), min_size=1, max_size=60, unique=True), st.integers(1, 8))
+def test_split_ids_covers_every_id_once_in_balanced_groups(ids, count):
+    groups = split_ids(ids, count)
+    assert sorted(v for g in groups for v in g) == sorted(ids)
+    assert len(groups) == min(count, len(ids))
+    sizes = [len(g) for g in groups]
+    assert max(sizes) - min(sizes) <= 1
+
+
+def test_parse_ids():
+    assert parse_ids("1-3,7") == [1, 2, 3, 7]
+    for bad in ("", "a", "0-2", "1,1", "3-x"):
+        with pytest.raises(UserError, match="--vehicles"):
+            parse_ids(bad)
