@@ -175,7 +175,7 @@ async def _bench(args: argparse.Namespace, tmp: Path, mode: str) -> dict:
             emulator = _spawn_peer(*emu_args)
         t_start = time.monotonic()
         if sup is not None:
-            await asyncio.to_thread(sup.start, 60.0)
+            await sup.start_async(60.0)
         await link.wait_for_vehicles(sysids=[*PROBE_SYSIDS, *ids], timeout_s=60)
         startup_s = time.monotonic() - t_start
         fleet = link.fleet(ids)

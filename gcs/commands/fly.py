@@ -3,7 +3,9 @@
 Starts the simulated fleet (unless ``--no-sim``), opens the links, waits for every vehicle,
 runs preflight (rates, failsafe policy), flies the mission (take off, straight legs to the
 formation / waypoints, land on planned spots, disarm) and prints one JSON summary line. The
-first Ctrl-C stops the mission and holds the fleet; the second lands it on planned spots.
+first Ctrl-C stops the mission and holds the fleet; the second lands it on planned spots;
+SIGTERM does both at once. The simulated fleet is stopped by PID at the end, and gets SIGTERM
+from the kernel should this process die first.
 With ``--no-sim`` nothing is started and nothing is ever killed: point ``--connect`` at the
 real vehicles' links (see docs/architecture.md).
 """
@@ -184,8 +186,10 @@ async def _fly(scenario: Scenario, args: argparse.Namespace, clock: SharedClock)
     try:
         await link.start()
         if supervisor is not None:
-            await asyncio.to_thread(supervisor.start)
+            await supervisor.start_async()
             summary["sim_pid"] = supervisor.pid
+            log.info("simulated fleet up: sim-fleet pid %d, %d vehicles", supervisor.pid,
+                     len(supervisor.vehicles))
         sysids = await link.wait_for_vehicles(sysids=list(scenario.fleet.sysids),
                                               timeout_s=DISCOVERY_TIMEOUT_S)
         report = await run_preflight(link, sysids, _policy(args), budgets=budgets)
@@ -219,21 +223,31 @@ async def _run_with_operator(link: GroundLink, scenario: Scenario,
     latch = InterruptLatch()
     land_now = asyncio.Event()
 
+    stopped = [False]  # the mission was stopped by a signal (not cancelled from outside)
+
     def on_sigint() -> None:
         press = latch.press()
         print(f"gcs fly: Ctrl-C → {press.value}", file=sys.stderr, flush=True)
         if press is Press.HOLD:
+            stopped[0] = True
             task.cancel()
         elif press is Press.LAND:
             land_now.set()
 
+    def on_sigterm() -> None:  # stop: hold, then land at once (like Ctrl-C twice)
+        print("gcs fly: SIGTERM → land", file=sys.stderr, flush=True)
+        stopped[0] = True
+        task.cancel()
+        land_now.set()
+
     loop.add_signal_handler(signal.SIGINT, on_sigint)
+    loop.add_signal_handler(signal.SIGTERM, on_sigterm)
     try:
         try:
             await task
             return "ok", mission
         except asyncio.CancelledError:
-            if latch.presses == 0:
+            if not stopped[0]:
                 raise
         (await operator.hold_all()).raise_first()
         print("gcs fly: fleet holding; Ctrl-C again to land", file=sys.stderr, flush=True)
@@ -242,6 +256,7 @@ async def _run_with_operator(link: GroundLink, scenario: Scenario,
         return "interrupted", mission
     finally:
         loop.remove_signal_handler(signal.SIGINT)
+        loop.remove_signal_handler(signal.SIGTERM)
         if not task.done():
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):

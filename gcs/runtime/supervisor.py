@@ -5,13 +5,17 @@ processes form one process group that belongs to us), hands it the run's shared 
 (``--epoch``/``--speedup``), the scenario's spawn points (``--layout csv:``), its instances and,
 for a shared port, ``--gcs udpout:HOST:PORT --no-api-peer``. It waits for every vehicle's
 "ready" line. :meth:`stop` sends SIGTERM to that PID (sim-fleet stops its children), then,
-after a grace period, SIGKILL to the process group it created. Nothing else is ever signalled:
-a ground station that flies vehicles it did not start (``gcs fly --no-sim``) has no supervisor.
+after a grace period, SIGKILL to the process group it created; should the ground station die
+without stopping it, the kernel sends sim-fleet SIGTERM (PR_SET_PDEATHSIG). Nothing else is
+ever signalled: a ground station that flies vehicles it did not start (``gcs fly --no-sim``)
+has no supervisor.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
+import ctypes
 import json
 import os
 import selectors
@@ -30,6 +34,15 @@ from gcs.errors import UserError
 
 READY_TIMEOUT_S = 30.0
 STOP_GRACE_S = 6.0
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the parent thread ends (Linux; else nothing)."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM))
 
 
 class SimStartError(UserError):
@@ -77,8 +90,10 @@ class SimSupervisor:
             cmd += ["--per-process", str(self.launch.per_process)]
         return [*cmd, "--", *self.launch.vehicle_args()]
 
-    def start(self, timeout_s: float = READY_TIMEOUT_S) -> SimSupervisor:
-        """Start the fleet and wait until every vehicle has bound its port."""
+    def spawn(self) -> None:
+        """Start sim-fleet (returns at once). It gets SIGTERM if the thread that called this
+        ends (Linux PR_SET_PDEATHSIG), so a ground station killed with SIGKILL leaves no
+        vehicles behind: call it from a thread that lives as long as the fleet should."""
         fd, name = tempfile.mkstemp(prefix="gcs-spawn-", suffix=".csv")
         self._layout = Path(name)
         with os.fdopen(fd, "w", encoding="utf-8") as f:
@@ -86,11 +101,26 @@ class SimSupervisor:
             for p in np.asarray(self.launch.spawn_ned_m, float):
                 f.write(",".join(repr(float(v)) for v in p) + "\n")
         self.proc = subprocess.Popen(self.command(), stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True, start_new_session=True)
+                                     stderr=subprocess.PIPE, text=True, start_new_session=True,
+                                     preexec_fn=_die_with_parent)
+
+    def start(self, timeout_s: float = READY_TIMEOUT_S) -> SimSupervisor:
+        """Start the fleet and wait until every vehicle has bound its port."""
+        self.spawn()
         try:
             self._wait_ready(timeout_s)
         except BaseException:
             self.stop()
+            raise
+        return self
+
+    async def start_async(self, timeout_s: float = READY_TIMEOUT_S) -> SimSupervisor:
+        """:meth:`start` for an event loop: spawn on the loop's thread, wait in a worker."""
+        self.spawn()
+        try:
+            await asyncio.to_thread(self._wait_ready, timeout_s)
+        except BaseException:
+            await asyncio.to_thread(self.stop)
             raise
         return self
 

@@ -96,18 +96,40 @@ def test_fly_hello4_end_to_end_in_real_time(tmp_path):
         assert armed[sysid] is False
 
 
-def _wait_for_line(proc: subprocess.Popen, pattern: str, timeout_s: float, seen: list[str]):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        ready, _, _ = select.select([proc.stderr], [], [], 0.2)
-        if ready:
-            line = proc.stderr.readline()
-            seen.append(line)
-            if re.search(pattern, line):
-                return line
-        if proc.poll() is not None:
-            break
-    raise AssertionError(f"{pattern!r} not seen; stderr: {''.join(seen)[-2000:]}")
+class StderrLines:
+    """A child's stderr as lines, read with select + os.read on the raw pipe (a buffered
+    readline would hide lines that arrived together from the next select)."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.proc, self.fd = proc, proc.stderr.fileno()
+        self.lines: list[str] = []
+        self._pending = ""
+        self._cursor = 0  # lines before this were consumed by an earlier wait
+
+    def wait_for(self, pattern: str, timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for k in range(self._cursor, len(self.lines)):
+                if re.search(pattern, self.lines[k]):
+                    self._cursor = k + 1
+                    return self.lines[k]
+            self._cursor = len(self.lines)
+            still_open = self._read(0.2)
+            if time.monotonic() > deadline or not still_open:  # timeout, or the child exited
+                raise AssertionError(f"{pattern!r} not seen; stderr: {self.text()[-2000:]}")
+
+    def _read(self, timeout_s: float) -> bool:
+        if not select.select([self.fd], [], [], timeout_s)[0]:
+            return True  # nothing yet, still open
+        chunk = os.read(self.fd, 65536).decode()
+        if not chunk:
+            return False
+        *done, self._pending = (self._pending + chunk).split("\n")
+        self.lines.extend(done)
+        return True
+
+    def text(self) -> str:
+        return "\n".join(self.lines) + self._pending
 
 
 def test_first_ctrl_c_holds_the_fleet_second_lands_it_on_separate_spots(tmp_path):
@@ -119,20 +141,24 @@ def test_first_ctrl_c_holds_the_fleet_second_lands_it_on_separate_spots(tmp_path
     proc = subprocess.Popen([GCS, "fly", str(path), "--tlog", str(tlog), "--speedup", "2", "-v"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=tmp_path)
-    seen: list[str] = []
+    stderr = StderrLines(proc)
     try:
-        _wait_for_line(proc, r"phase 1: formation", 40, seen)
+        stderr.wait_for(r"phase 1: formation", 40)
         time.sleep(1.0)  # mid-leg towards the arch
         proc.send_signal(signal.SIGINT)
-        _wait_for_line(proc, r"fleet holding", 10, seen)
+        stderr.wait_for(r"fleet holding", 10)
         time.sleep(1.5)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 130, "".join(seen) + err
+        if proc.poll() is None:  # SIGTERM lands and stops its fleet; SIGKILL only as a last resort
+            proc.terminate()
+            try:
+                proc.wait(40)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    assert proc.returncode == 130, stderr.text() + err
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["status"] == "interrupted"
     assert summary["links"] == ["udpin:127.0.0.1:24968"]  # one port for all four
@@ -209,3 +235,35 @@ def test_no_sim_refuses_bad_failsafes_then_flies_and_never_stops_vehicles_it_did
     finally:
         ours.stop()
     assert not ours.alive()
+
+
+def _children(pid: int) -> list[int]:
+    text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    return [int(c) for c in text.split()]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux")
+def test_a_killed_ground_station_leaves_no_simulated_vehicle_behind(tmp_path):
+    path = scenario_copy(tmp_path, 96)
+    proc = subprocess.Popen([GCS, "fly", str(path), "-v"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    stderr = StderrLines(proc)
+    sim_pid = None
+    try:
+        line = stderr.wait_for(r"simulated fleet up: sim-fleet pid \d+", 30)
+        sim_pid = int(re.search(r"pid (\d+)", line).group(1))
+        vehicles = _children(sim_pid)
+        assert vehicles  # the vehicle processes of that fleet
+        stderr.wait_for(r"phase 0: takeoff", 30)
+        proc.kill()  # no chance to clean up
+        proc.wait(10)
+        deadline = time.monotonic() + 10
+        while not all(pid_gone(p) for p in [sim_pid, *vehicles]):
+            assert time.monotonic() < deadline, "simulated vehicles outlived the ground station"
+            time.sleep(0.1)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if sim_pid is not None and not pid_gone(sim_pid):  # (only if the test failed)
+            os.kill(sim_pid, signal.SIGTERM)  # the fleet our gcs fly started

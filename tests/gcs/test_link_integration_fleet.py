@@ -67,7 +67,7 @@ def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tm
                 extra_args=("--stats-json", str(stats))), clock)
             per = SimSupervisor(FleetLaunch(4, PER_FIRST, grid(4.0), 4), clock)
             sups.extend([shared, per])
-            await asyncio.gather(asyncio.to_thread(shared.start), asyncio.to_thread(per.start))
+            await asyncio.gather(shared.start_async(), per.start_async())
             assert await link.wait_for_vehicles(sysids=ids, timeout_s=15) == ids
             shared_link = link.network.route(shared_ids[0]).transport
             assert all(link.network.route(s).transport is shared_link for s in shared_ids)
@@ -130,7 +130,7 @@ def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tm
                 await link.vehicle(per_ids[0]).arm()
             restarted = SimSupervisor(FleetLaunch(4, PER_FIRST, grid(4.0), 4), clock)
             sups.append(restarted)
-            await asyncio.to_thread(restarted.start)
+            await restarted.start_async()
             while {e.sysid for e in events if isinstance(e, VehicleBack)} < set(per_ids):
                 assert loop.time() - stopped_at < 20.0, "return not reported"
                 await asyncio.sleep(0.02)
