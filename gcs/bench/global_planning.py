@@ -235,11 +235,7 @@ def _figures(png_dir: Path, problem: PlanningProblem, rows: list[dict], sweeps: 
     panels = []
     for name in ("rrt", "mrrt"):
         planner = make_planner(name)
-        search = planner.start(problem, 0)
-        for _ in range(planner.config["iterations"]):
-            search.iterate()
-        res = search.result(0.0, "iterations")
-        t = search.tree
+        res, t = planner.solve_with_tree(problem, 0)
         panels.append((f"{LABELS[name]}, seed 0, {planner.config['iterations']} iterations: "
                        f"{res.cost_m:.2f} m", t.points.copy(), t.parent[: t.size].copy(),
                        res.path_ned_m))

@@ -8,7 +8,8 @@ Clearance = separation.vehicle_radius_m + planning.margin_m; A*'s voxel = planni
 the seed and time budget come from [planning] unless given.
 
 Writes DIR/plan.json (status, path_ned_m, cost_m, stats, the query, the planner's
-parameters) and DIR/plan.png (3D and top view). Exit 0 when a path is found, 1 when the
+parameters) and DIR/plan.png (3D and top view; for RRT*/M-RRT* the top view also shows the
+tree, as the paper's Fig 3). Exit 0 when a path is found, 1 when the
 planner answers without one (the JSON says why), 2 on bad input (one line on stderr).
 """
 
@@ -25,6 +26,7 @@ from gcs.config import PhaseKind, Scenario, load_scenario
 from gcs.errors import UserError
 from gcs.global_planning.catalog import LABELS, PLANNER_NAMES, canonical_name, make_planner
 from gcs.global_planning.problem import PlannerStatus, PlanningInputError, PlanningProblem
+from gcs.global_planning.rrt_star import RRTStar
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -124,7 +126,11 @@ def run(args: argparse.Namespace) -> int:
     except PlanningInputError as exc:
         raise UserError(str(exc)) from None
     seed = scenario.planning.seed if args.seed is None else args.seed
-    result = planner.solve(problem, seed)
+    tree = None
+    if isinstance(planner, RRTStar):
+        result, tree = planner.solve_with_tree(problem, seed)
+    else:
+        result = planner.solve(problem, seed)
     if result.status in (PlannerStatus.INVALID_START, PlannerStatus.INVALID_GOAL):
         raise UserError(f"{args.scenario}: {result.message}")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -143,7 +149,8 @@ def run(args: argparse.Namespace) -> int:
     title = (f"{scenario.name}: {LABELS[name]}, {result.status.value}, "
              f"{result.cost_m:.2f} m in {result.stats.time_s:.3f} s")
     png_path = plot_plan(args.out / "plan.png", scenario.world, start, goal,
-                         {LABELS[name]: result.path_ned_m}, title=title)
+                         {LABELS[name]: result.path_ned_m}, title=title,
+                         tree_edges_ned_m=None if tree is None else tree.edges_ned_m())
     print(f"{name}: {result.status.value}, {result.cost_m:.3f} m, {result.stats.time_s:.3f} s "
           f"-> {json_path}, {png_path}")
     return 0 if result.solved else 1

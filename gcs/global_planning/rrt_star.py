@@ -171,6 +171,11 @@ class Tree:
             stack.extend(self.children[c])
         return updated
 
+    def edges_ned_m(self) -> np.ndarray:
+        """(size − 1, 2, 3) every edge as (parent position, child position)."""
+        kids = np.arange(1, self.size)
+        return np.stack([self.points[self.parent[kids]], self.points[kids]], axis=1)
+
     def path_to(self, node: int) -> np.ndarray:
         """(K, 3) positions from the root to ``node``."""
         chain = []
@@ -339,10 +344,15 @@ class RRTStar(ConfigurablePlanner):
         return TreeSearch(problem, self.config, seed, self.REWIRE, checker)
 
     def solve(self, problem: PlanningProblem, seed: int = 0) -> PlanResult:
+        return self.solve_with_tree(problem, seed)[0]
+
+    def solve_with_tree(self, problem: PlanningProblem,
+                        seed: int = 0) -> tuple[PlanResult, Tree | None]:
+        """Like :meth:`solve`, and also the final tree (None for INVALID_START/GOAL)."""
         t0 = time.perf_counter()
         search = self.start(problem, seed)
         if isinstance(search, PlanResult):
-            return search
+            return search, None
         deadline = t0 + problem.time_limit_s
         stop = "iterations"
         for _ in range(self.config["iterations"]):
@@ -350,7 +360,7 @@ class RRTStar(ConfigurablePlanner):
                 stop = "time_limit"
                 break
             search.iterate()
-        return search.result(time.perf_counter() - t0, stop)
+        return search.result(time.perf_counter() - t0, stop), search.tree
 
 
 __all__ = ["PointIndex", "RRTStar", "Tree", "TreeSearch", "gamma_star", "near_radius_m"]

@@ -205,3 +205,15 @@ def test_point_index_matches_brute_force(batch):
         assert dist == pytest.approx(d.min())
         assert d[i] == pytest.approx(d.min())
         np.testing.assert_array_equal(idx.within(q, 2.0), np.flatnonzero(d <= 2.0))
+
+
+def test_solve_with_tree_returns_the_same_result_and_its_tree():
+    res, tree = MRRTStar(iterations=150).solve_with_tree(problem(), 4)
+    np.testing.assert_array_equal(res.path_ned_m, MRRTStar(iterations=150).solve(
+        problem(), 4).path_ned_m)
+    assert tree.size == res.stats.nodes
+    edges = tree.edges_ned_m()
+    assert edges.shape == (tree.size - 1, 2, 3)
+    np.testing.assert_allclose(np.linalg.norm(edges[:, 1] - edges[:, 0], axis=1),
+                               tree.edge_m[1:tree.size])
+    assert RRTStar().solve_with_tree(problem(start_ned_m=[2.0, 0.2, -1.0]), 0)[1] is None
