@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs.bench.global_ompl import ompl_available, seed_ompl, solve_ompl_rrtstar
+from gcs.errors import UserError
 from gcs.global_planning.catalog import LABELS, make_planner, planner_class
 from gcs.global_planning.problem import PlannerStatus, PlanningProblem, PlanResult, PlanStats
 from gcs.global_planning.timing import time_parametrize
@@ -254,7 +255,23 @@ def _figures(png_dir: Path, problem: PlanningProblem, rows: list[dict], sweeps: 
     return [str(f) for f in files]
 
 
+def _number_list(option: str, text: str, kind: type) -> list:
+    try:
+        values = [kind(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise UserError(f"{option}: expected comma-separated numbers, got {text!r}") from None
+    if any(not v > 0 for v in values):
+        raise UserError(f"{option}: every value must be > 0, got {text!r}")
+    return values
+
+
 def run(args: argparse.Namespace) -> int:
+    for option, value in (("--seeds", args.seeds), ("--iterations", args.iterations),
+                          ("--sweep-seeds", args.sweep_seeds)):
+        if value < 1:
+            raise UserError(f"{option} must be ≥ 1, got {value}")
+    iters = _number_list("--sweep", args.sweep, int)
+    resolutions = _number_list("--astar-resolutions", args.astar_resolutions, float)
     problem = paper_problem()
     checker = ValidityChecker(problem.world, problem.clearance_m)
     energy = not args.no_energy
@@ -280,9 +297,7 @@ def run(args: argparse.Namespace) -> int:
     samples = {LABELS[k]: runs[k][0].result.path_ned_m for k in jobs
                if k in LABELS and runs[k][0].result.solved}
     normalise(rows, runs)
-    iters = [int(x) for x in args.sweep.split(",") if x.strip()]
-    resolutions = [float(x) for x in args.astar_resolutions.split(",") if x.strip()]
-    sweeps = sweep(problem, checker, iters, args.sweep_seeds, resolutions) if iters else {}
+    sweeps = sweep(problem, checker, iters, args.sweep_seeds, resolutions)
     out = {
         "bench": "global",
         "map": {"bounds_min_ned_m": problem.world.bounds.min_ned_m.tolist(),
