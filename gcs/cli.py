@@ -33,6 +33,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "multi": ("gcs.bench.multi", "multi-vehicle SIPP vs space-time A*: 27–200 vehicles, forests"),
     "fleet": ("gcs.bench.fleet", "sim-fleet real-time capacity: process per vehicle vs batched"),
     "link": ("gcs.bench.link", "100 sim vehicles: GCS CPU, setpoint jitter, latency vs pymavlink"),
+    "bus": ("gcs.bench.bus", "100 vehicles x 30 Hz state fan-in over Zenoh vs raw UDP"),
 }
 
 

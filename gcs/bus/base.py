@@ -32,7 +32,7 @@ import threading
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Self
 
 from gcs.bus import wire
@@ -127,7 +127,9 @@ class SwarmBus(ABC):
         self._subscribed: dict[Topic, int] = dict.fromkeys(Topic, 0)
         self._workers: set[str] = set()
         self._own_workers: set[str] = set()
-        self._stats = BusStats()
+        self._counts = dict.fromkeys(("published", "received", "rejected", "stale",
+                                      "callback_errors"), 0)
+        self._last_error = ""
         self._open: dict[int, Subscription] = {}
         self._ids = itertools.count()
         self._closed = False
@@ -182,7 +184,7 @@ class SwarmBus(ABC):
         self._check_open()
         self._put(key, payload, topic)
         with self._cond:
-            self._stats = replace(self._stats, published=self._stats.published + 1)
+            self._counts["published"] += 1
 
     # --------------------------------------------------------------------------- subscribing
     def subscribe_states(self, callback: Callable[[VehicleState], Any] | None = None, *,
@@ -239,8 +241,9 @@ class SwarmBus(ABC):
             fresh = held is None or _time_of(message) >= _time_of(held)
             if fresh:
                 cache[ident] = message
-            self._stats = replace(self._stats, received=self._stats.received + 1,
-                                  stale=self._stats.stale + (not fresh))
+            self._counts["received"] += 1
+            if not fresh:
+                self._counts["stale"] += 1
             self._cond.notify_all()
         if callback is not None:
             self._run_callback(callback, (message,), key)
@@ -248,9 +251,9 @@ class SwarmBus(ABC):
     def _count_reject(self, key: str, exc: Exception) -> None:
         text = f"rejected a sample on {key}: {exc}"
         with self._cond:
-            self._stats = replace(self._stats, rejected=self._stats.rejected + 1,
-                                  last_error=text)
-            count = self._stats.rejected
+            self._counts["rejected"] += 1
+            self._last_error = text
+            count = self._counts["rejected"]
         if count <= _LOGGED_REJECTS:
             log.warning("%s%s", text, " (further rejects only counted)"
                         if count == _LOGGED_REJECTS else "")
@@ -260,8 +263,8 @@ class SwarmBus(ABC):
             callback(*args)
         except Exception as exc:  # a callback's bug must not kill the transport's thread
             with self._cond:
-                self._stats = replace(self._stats, callback_errors=self._stats.callback_errors
-                                      + 1, last_error=f"callback on {key} raised {exc!r}")
+                self._counts["callback_errors"] += 1
+                self._last_error = f"callback on {key} raised {exc!r}"
             log.exception("bus callback on %s raised", key)
 
     # ------------------------------------------------------------------------ latest values
@@ -378,7 +381,7 @@ class SwarmBus(ABC):
     # ------------------------------------------------------------------------------ lifecycle
     def stats(self) -> BusStats:
         with self._cond:
-            return self._stats
+            return BusStats(**self._counts, last_error=self._last_error)
 
     @property
     def closed(self) -> bool:

@@ -13,6 +13,7 @@ implements that subset of Zenoh's key-expression matching for the in-memory bus.
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 from enum import Enum
@@ -99,19 +100,25 @@ class SwarmKeys:
         return self._key(topic, "*")
 
     def parse(self, key: str) -> ParsedKey:
-        """Split a concrete key of this fleet; :class:`InvalidKeyError` for anything else."""
-        parts = str(key).split("/")
-        if len(parts) != 5 or parts[0] != ROOT or parts[1] != self.fleet:
-            raise InvalidKeyError(f"key {key!r} is not a key of fleet {self.fleet!r}")
-        topic = _BY_LAYOUT.get((parts[2], parts[4]))
-        if topic is None:
-            raise InvalidKeyError(f"key {key!r} has no known topic")
-        ident = parts[3]
-        if _LAYOUT[topic][0] == "vehicle":
-            if not ident.isdigit() or (len(ident) > 1 and ident[0] == "0"):
-                raise InvalidKeyError(f"key {key!r}: vehicle id {ident!r} is not a decimal id")
-            return ParsedKey(topic, vehicle_id=check_vehicle_id(int(ident)))
-        return ParsedKey(topic, name=check_name(f"{parts[2]} name", ident))
+        """Split a concrete key of this fleet; :class:`InvalidKeyError` for anything else.
+        (Memoised: a receiver parses the same few hundred keys over and over.)"""
+        return _parse(self.fleet, str(key))
+
+
+@functools.lru_cache(maxsize=4096)
+def _parse(fleet: str, key: str) -> ParsedKey:
+    parts = key.split("/")
+    if len(parts) != 5 or parts[0] != ROOT or parts[1] != fleet:
+        raise InvalidKeyError(f"key {key!r} is not a key of fleet {fleet!r}")
+    topic = _BY_LAYOUT.get((parts[2], parts[4]))
+    if topic is None:
+        raise InvalidKeyError(f"key {key!r} has no known topic")
+    ident = parts[3]
+    if _LAYOUT[topic][0] == "vehicle":
+        if not ident.isdigit() or (len(ident) > 1 and ident[0] == "0"):
+            raise InvalidKeyError(f"key {key!r}: vehicle id {ident!r} is not a decimal id")
+        return ParsedKey(topic, vehicle_id=check_vehicle_id(int(ident)))
+    return ParsedKey(topic, name=check_name(f"{parts[2]} name", ident))
 
 
 def matches(expression: str, key: str) -> bool:

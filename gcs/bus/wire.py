@@ -76,18 +76,19 @@ _CYLINDER = 0x01
 
 
 # ----------------------------------------------------------------------------------- encode
-def _vec3(what: str, field: str, value: object) -> np.ndarray:
+def _vec3(what: str, field: str, value: object) -> list[float]:
     a = np.asarray(value, dtype=float)
     if a.shape != (3,):
         raise WireError(f"{what}: {field} must have shape (3,), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise WireError(f"{what}: {field} has a non-finite value {a.tolist()}")
-    return a
+    xyz = a.tolist()
+    if not all(map(math.isfinite, xyz)):
+        raise WireError(f"{what}: {field} has a non-finite value {xyz}")
+    return xyz
 
 
 def _finite(what: str, field: str, value: float) -> float:
     v = float(value)
-    if not np.isfinite(v):
+    if not math.isfinite(v):
         raise WireError(f"{what}: {field} is not finite ({v})")
     return v
 
@@ -116,9 +117,9 @@ def encode_state(state: VehicleState) -> bytes:
     t = _finite(what, "t_s", state.t_s)
     yaw = float(state.yaw_rad)
     flags = _ARMED if state.armed else 0
-    if np.isfinite(yaw):
+    if math.isfinite(yaw):
         flags |= _YAW_KNOWN
-    elif not np.isnan(yaw):
+    elif not math.isnan(yaw):
         raise WireError(f"{what}: yaw_rad is infinite ({yaw}); NaN means unknown")
     mode = _text(what, "mode", state.mode)
     head = _HEADER.pack(MAGIC, VERSION, Kind.VEHICLE_STATE)
@@ -178,8 +179,8 @@ def _check_flags(what: str, flags: int, allowed: int) -> None:
         raise WireError(f"{what}: reserved flag bits set (flags=0x{flags:02x})")
 
 
-def _check_finite(what: str, field: str, values: tuple[float, ...] | np.ndarray) -> None:
-    if not np.all(np.isfinite(values)):
+def _check_finite(what: str, field: str, values: tuple[float, ...]) -> None:
+    if not all(map(math.isfinite, values)):
         raise WireError(f"{what}: {field} has a non-finite value")
 
 
@@ -233,7 +234,8 @@ def _decode_trajectory(payload: bytes) -> VehicleTrajectory:
     columns = 11 if flags & _HAS_YAW else 10
     _expect_length(what, payload, base + 8 * columns * n)
     floats = np.frombuffer(payload, dtype=_F64, count=columns * n, offset=base)
-    _check_finite(what, "samples", floats)
+    if not np.all(np.isfinite(floats)):
+        raise WireError(f"{what}: samples have a non-finite value")
     t = floats[:n]
     pos, vel, acc = (floats[n * (1 + 3 * k):n * (4 + 3 * k)].reshape(n, 3) for k in range(3))
     yaw = floats[10 * n:] if flags & _HAS_YAW else None
@@ -272,9 +274,13 @@ _DECODERS = {Kind.VEHICLE_STATE: _decode_state, Kind.TRAJECTORY: _decode_traject
              Kind.OBSTACLE_STATE: _decode_obstacle}
 
 
+_KIND_OF_CODE = {k.value: k for k in Kind}
+_BYTES_TYPES = (bytes, bytearray, memoryview)
+
+
 def peek_kind(payload: bytes) -> Kind:
     """The kind in a message header; :class:`WireError` for a bad magic/version/kind."""
-    if not isinstance(payload, bytes | bytearray | memoryview):
+    if not isinstance(payload, _BYTES_TYPES):
         raise WireError(f"payload must be bytes, got {type(payload).__name__}")
     if len(payload) < _HEADER.size:
         raise WireError(f"message of {len(payload)} bytes is shorter than its header")
@@ -283,10 +289,10 @@ def peek_kind(payload: bytes) -> Kind:
         raise WireError(f"bad magic {bytes(magic)!r}, expected {MAGIC!r}")
     if version != VERSION:
         raise WireError(f"wire version {version} is not supported (this is version {VERSION})")
-    try:
-        return Kind(kind)
-    except ValueError:
-        raise WireError(f"unknown message kind {kind}") from None
+    found = _KIND_OF_CODE.get(kind)
+    if found is None:
+        raise WireError(f"unknown message kind {kind}")
+    return found
 
 
 def decode(payload: bytes, expect: Kind | None = None) -> Message:
@@ -295,4 +301,4 @@ def decode(payload: bytes, expect: Kind | None = None) -> Message:
     kind = peek_kind(payload)
     if expect is not None and kind is not expect:
         raise WireError(f"expected a {expect.name.lower()} message, got {kind.name.lower()}")
-    return _DECODERS[kind](bytes(payload))
+    return _DECODERS[kind](payload if type(payload) is bytes else bytes(payload))
