@@ -75,9 +75,9 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "plans.json").write_text(json.dumps(_plans_json(plan)) + "\n", encoding="utf-8")
     ver = plan.verification.summary() if plan.verification else None
-    smooth = plan.smooth_verification.summary() if plan.smooth_verification else None
+    attempts = [{"parametrisation": m.value, **a.summary()} for m, a in plan.attempts]
     (out / "verification.json").write_text(
-        json.dumps({"chosen": ver, "smooth_attempt": smooth}, indent=1) + "\n", encoding="utf-8")
+        json.dumps({"chosen": ver, "attempts": attempts}, indent=1) + "\n", encoding="utf-8")
     if plan.trajectories:
         marks = [scenario.formation(p.target).slots_ned_m for p in scenario.mission.phases
                  if p.kind is PhaseKind.FORMATION and p.target is not None]

@@ -12,6 +12,7 @@ import pytest
 from gcs.cli import main
 from gcs.config import PhaseKind, load_scenario
 from gcs.global_planning.multi.mission import MissionStatus, plan_mission
+from gcs.global_planning.multi.timing import ROUNDING_PASSES
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -50,12 +51,14 @@ def test_tud27_mission_is_verified_and_forms_the_patterns():
     assert v.min_static_clearance_m >= sc.separation.vehicle_radius_m
     assert v.min_moving_clearance_m >= sc.separation.vehicle_radius_m
     assert not v.out_of_bounds
-    # At the end of each formation leg every slot is taken by exactly one vehicle.
+    # During each formation's hold every slot is taken by exactly one vehicle (ROUNDED knots
+    # reach the slots ROUNDING_PASSES ticks after the leg's end).
     legs = {leg.target: leg for leg in plan.legs if leg.kind == PhaseKind.FORMATION.value}
     assert set(legs) == {"18", "TUD"}
     for name, leg in legs.items():
         slots = sc.formation(name).slots_ned_m
-        at = np.array([t.positions_at(np.array([leg.t_end_s]))[0] for t in plan.trajectories])
+        t_hold = leg.t_end_s + ROUNDING_PASSES * plan.tick_s
+        at = np.array([t.positions_at(np.array([t_hold]))[0] for t in plan.trajectories])
         assert not leg.failed
         assert sorted(leg.slot_of) == list(range(27))
         assert np.allclose(at, slots[list(leg.slot_of)], atol=1e-6)

@@ -9,8 +9,9 @@ onto its snapped start cell and ends with one that moves it from its goal cell o
 target; then the phase's hold. Formation slots (and landing spots) are assigned first, by the
 scenario's rule (Hungarian on squared distances, or fixed).
 
-The knots become trajectories with the SMOOTH parametrisation if the verifier passes it, else
-with the EXACT one (which keeps the planner's guarantee) — verified again and reported.
+The knots become trajectories with the first parametrisation the verifier passes, trying ROUNDED
+(corners cut), SMOOTH, then EXACT (which keeps the planner's guarantee); all attempts are
+reported.
 """
 
 from __future__ import annotations
@@ -86,7 +87,7 @@ class MissionPlan:
     parametrisation: Parametrisation | None = None
     trajectories: tuple[Trajectory, ...] = ()
     verification: Verification | None = None
-    smooth_verification: Verification | None = None
+    attempts: tuple[tuple[Parametrisation, Verification], ...] = ()  # in the order tried
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
@@ -215,16 +216,15 @@ def plan_mission(scenario: Scenario, *, resolution_m: float = DEFAULT_RESOLUTION
                 b.append(line_knots(b.cur, a.targets(spots), resolution_m))
             b.hold(phase.hold_s)
     knots = np.concatenate(b.knots, axis=1)
-    notes = []
-    smooth = trajectories(0.0, tick_s, knots, Parametrisation.SMOOTH)
-    v_smooth = verify(smooth, spec, scenario.world, sample_dt_s=sample_dt_s)
-    if v_smooth.ok:
-        chosen, mode, v = smooth, Parametrisation.SMOOTH, v_smooth
-    else:
-        notes.append("smooth parametrisation failed verification; using the exact one")
-        chosen = trajectories(0.0, tick_s, knots, Parametrisation.EXACT)
-        mode = Parametrisation.EXACT
+    attempts: list[tuple[Parametrisation, Verification]] = []
+    for mode in (Parametrisation.ROUNDED, Parametrisation.SMOOTH, Parametrisation.EXACT):
+        chosen = trajectories(0.0, tick_s, knots, mode)
         v = verify(chosen, spec, scenario.world, sample_dt_s=sample_dt_s)
+        attempts.append((mode, v))
+        if v.ok:
+            break
+    notes = tuple(f"{m.value} parametrisation failed verification" for m, a in attempts
+                  if not a.ok)
     status = MissionStatus.VERIFIED if v.ok else MissionStatus.UNVERIFIED
     return MissionPlan(status, tick_s, resolution_m, knots, tuple(legs), mode, tuple(chosen), v,
-                       v_smooth, tuple(notes))
+                       tuple(attempts), notes)

@@ -10,6 +10,8 @@ along it is the time parametrisation, and there are two:
 - ``SMOOTH``: Catmull-Rom velocities at the knots (continuous velocity, no stop at each knot).
   The curve leaves the checked segments by a few centimetres at corners, so it is only used when
   the verifier confirms it (see :func:`gcs.global_planning.multi.mission.plan_mission`).
+- ``ROUNDED``: the knots are first averaged with their neighbours (:func:`rounded_knots`), which
+  cuts the grid's corners (lower accelerations), then SMOOTH; likewise only when verified.
 
 Exact positions (spawn points, formation slots) are rarely cell centres: :func:`snap` picks, for
 each, a nearby free cell such that the snapped cells obey the cell rule and the straight
@@ -34,6 +36,20 @@ from gcs.model.trajectory import Trajectory
 class Parametrisation(Enum):
     EXACT = "exact"
     SMOOTH = "smooth"
+    ROUNDED = "rounded"  # knots first averaged with their neighbours, then SMOOTH
+
+
+ROUNDING_PASSES = 2
+
+
+def rounded_knots(knots_ned_m: np.ndarray, passes: int = ROUNDING_PASSES) -> np.ndarray:
+    """Knots filtered ``passes`` times with (1, 2, 1)/4 along time (first and last fixed):
+    grid corners are cut, holds (repeated knots) stay where they are."""
+    k = np.asarray(knots_ned_m, float).copy()
+    for _ in range(passes):
+        if k.shape[1] > 2:
+            k[:, 1:-1] = 0.25 * k[:, :-2] + 0.5 * k[:, 1:-1] + 0.25 * k[:, 2:]
+    return k
 
 
 class SnapError(UserError, ValueError):
@@ -81,10 +97,12 @@ def trajectories(t0_s: float, tick_s: float, knots_ned_m: np.ndarray,
                  mode: Parametrisation = Parametrisation.EXACT) -> list[Trajectory]:
     """One :class:`Trajectory` per vehicle from (N, K, 3) knots at ``t0_s + j·tick_s``."""
     k = np.asarray(knots_ned_m, float)
+    if mode is Parametrisation.ROUNDED:
+        k = rounded_knots(k)
     n, m, _ = k.shape
     t = t0_s + tick_s * np.arange(m)
     vel = np.zeros_like(k)
-    if mode is Parametrisation.SMOOTH and m > 2:
+    if mode is not Parametrisation.EXACT and m > 2:
         vel[:, 1:-1] = (k[:, 2:] - k[:, :-2]) / (2 * tick_s)
         acc = np.zeros_like(k)
         acc[:, 1:-1] = (vel[:, 2:] - vel[:, :-2]) / (2 * tick_s)
