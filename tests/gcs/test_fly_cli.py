@@ -1,7 +1,9 @@
 """``gcs fly`` as a user runs it (a subprocess that starts its own sim fleet): hello4 end to end
 in real time, checked from its JSON summary and its tlog; Ctrl-C once holds, twice lands on
-planned spots; bad input is one line and exit 2; no simulated vehicle outlives the command.
-Budget: ~25 s (hello4, real time) + ~20 s (Ctrl-C, speedup 2) + < 3 s."""
+planned spots; --no-sim refuses bad failsafes and never stops vehicles it did not start; a
+SIGKILLed ground station leaves no simulated vehicle behind; bad input is one line, exit 2.
+Budget: ~70 s (hello4 real time ~25 s, Ctrl-C at speedup 2 ~10 s, --no-sim ~14 s, kill ~5 s,
+bad input ~6 s)."""
 
 import json
 import os

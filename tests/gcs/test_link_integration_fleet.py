@@ -4,14 +4,18 @@ shared UDP port (``--gcs udpout:... --no-api-peer``) and four on per-vehicle por
 ground station (FROM_HOME frames) discovers them, runs preflight (rates + failsafe params set
 to the policy and read back), arms and takes off all eight concurrently, flies straight legs
 in step through the stream, lands them on planned spots through the operator and disarms.
-Then the per-vehicle fleet is stopped: each of its vehicles is reported lost within 3.5 s,
-commands to it end in CommandTimeout, and when the fleet is restarted each is back.
+Then the per-vehicle fleet's vehicle process is SIGKILLed: each of its vehicles is reported
+lost within 3.5 s, commands to it end in CommandTimeout, and when the fleet is restarted each
+is back.
 Counters of the shared-port vehicles show that no message meant for one reached another; the
-tlog shows every vehicle's LOCAL_POSITION_NED. Budget: ~45 s wall on 2 cores.
+tlog shows every vehicle's LOCAL_POSITION_NED. Budget: ~25 s wall on 2 cores.
 """
 
 import asyncio
 import json
+import os
+import signal
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -116,13 +120,17 @@ def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tm
                 np.testing.assert_allclose(snap.pos_ned_m[:2], goals[s][:2], atol=0.4)
             assert link.stream.stats.refused == 0
 
-            # The per-vehicle fleet goes away: lost within 3.5 s, commands time out.
+            # The per-vehicle fleet's vehicle process is killed (SIGKILL: no goodbye); its
+            # four vehicles are lost within 3.5 s and commands to them time out.
+            children = Path(f"/proc/{per.pid}/task/{per.pid}/children").read_text().split()
+            assert len(children) == 1  # 4 vehicles batched in one process
+            os.kill(int(children[0]), signal.SIGKILL)
             stopped_at = loop.time()
-            await asyncio.to_thread(per.stop)
             while {e.sysid for e in events if isinstance(e, VehicleLost)} < set(per_ids):
                 assert loop.time() - stopped_at < 6.0, "loss not reported"
                 await asyncio.sleep(0.02)
-            assert loop.time() - stopped_at <= 3.5 + 0.5  # (+ the SIGTERM handshake)
+            assert loop.time() - stopped_at <= 3.5
+            await asyncio.to_thread(per.stop)  # sim-fleet exits once a child died
             lost_at = {e.sysid: e.silence_s for e in events if isinstance(e, VehicleLost)}
             assert all(3.0 <= lost_at[s] <= 3.5 for s in per_ids)
             assert not set(lost_at) & set(shared_ids)
