@@ -104,15 +104,6 @@ def _sift_down(heap_node, heap_f, heap_h, pos, size):
 
 
 @_jit
-def _heuristic(v, stride_i, stride_j, gi, gj, gk):
-    i = v // stride_i
-    r = v - i * stride_i
-    j = r // stride_j
-    k = r - j * stride_j
-    return octile(i - gi, j - gj, k - gk)
-
-
-@_jit
 def push(heap_node, heap_f, heap_h, pos, state, heap_size, v, f, h):
     """Insert ``v`` (state NEW → OPEN) or lower its key (already OPEN)."""
     if state[v] == OPEN:
@@ -128,13 +119,15 @@ def push(heap_node, heap_f, heap_h, pos, state, heap_size, v, f, h):
 
 
 @_jit
-def search_chunk(occ, stride_i, stride_j, goal, offsets, costs, need,
+def search_chunk(occ, stride_i, stride_j, goal, offsets, moves, costs, need,
                  g, parent, state, heap_node, heap_f, heap_h, pos, heap_size,
                  budget, counters):
     """Expand up to ``budget`` nodes; resumable (all search state lives in the arrays).
 
-    ``counters[0]`` accumulates expansions. Returns BUDGET_SPENT, FOUND (goal closed),
-    EXHAUSTED (open set empty) or HEAP_FULL (grow the heap arrays and call again).
+    ``moves[m]`` is move m's (di, dj, dk), so a neighbour's coordinates (for h) come from
+    the expanded node's without divisions. ``counters[0]`` accumulates expansions.
+    Returns BUDGET_SPENT, FOUND (goal closed), EXHAUSTED (open set empty) or HEAP_FULL (grow
+    the heap arrays and call again).
     """
     gi = goal // stride_i
     gj = (goal - gi * stride_i) // stride_j
@@ -158,6 +151,10 @@ def search_chunk(occ, stride_i, stride_j, goal, offsets, costs, need,
         if u == goal:
             return FOUND
         gu = g[u]
+        ui = u // stride_i
+        uj = (u - ui * stride_i) // stride_j
+        uk = u - ui * stride_i - uj * stride_j
+        di0, dj0, dk0 = ui - gi, uj - gj, uk - gk
         blocked = np.int64(0)
         for m in range(n_moves):
             if occ[u + offsets[m]]:
@@ -172,7 +169,7 @@ def search_chunk(occ, stride_i, stride_j, goal, offsets, costs, need,
             if ng < g[v]:
                 g[v] = ng
                 parent[v] = u
-                h = _heuristic(v, stride_i, stride_j, gi, gj, gk)
+                h = octile(di0 + moves[m, 0], dj0 + moves[m, 1], dk0 + moves[m, 2])
                 push(heap_node, heap_f, heap_h, pos, state, heap_size, v, ng + h, h)
     return BUDGET_SPENT
 
