@@ -202,9 +202,12 @@ def test_no_sim_refuses_bad_failsafes_then_flies_and_never_stops_vehicles_it_did
     from gcs.clock import SharedClock
     from gcs.runtime.supervisor import FleetLaunch, SimSupervisor
 
+    # Take off, then land on listed spots 1 m east of the spawn points (a transit leg first).
     path = scenario_copy(tmp_path, 92, **{
         '  { kind = "formation", name = "arch", hold_s = 2.0 },\n': "",
-        '  { kind = "waypoints", name = "beyond", hold_s = 1.0 },\n': ""})
+        '  { kind = "waypoints", name = "beyond", hold_s = 1.0 },\n': "",
+        '{ kind = "land", spots = "below" }':
+        '{ kind = "land", spots = "list", points_ne_m = [[0, 0], [0, 2], [2, 0], [2, 2]] }'})
     sc = load_scenario(path)
     ours = SimSupervisor(FleetLaunch(4, 92, sc.fleet.spawn_ned_m, 4), SharedClock())
     try:
@@ -230,10 +233,14 @@ def test_no_sim_refuses_bad_failsafes_then_flies_and_never_stops_vehicles_it_did
         time.sleep(0.5)
         assert ours.alive()  # sim-fleet exits when any of its vehicles dies
         tracks, armed = read_tlog(tlog)
-        for sysid in sc.fleet.sysids:
+        for k, sysid in enumerate(sc.fleet.sysids):
             assert tracks[sysid][:, 2].min() < -1.7
             assert tracks[sysid][-1][2] > -0.15
+            np.testing.assert_allclose(tracks[sysid][-1][:2],
+                                       sc.fleet.spawn_ned_m[k][:2] + np.array([0.0, 1.0]),
+                                       atol=0.3)
             assert armed[sysid] is False
+        assert summary["min_separation_ratio"] >= 1.0
     finally:
         ours.stop()
     assert not ours.alive()
