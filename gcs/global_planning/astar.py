@@ -170,7 +170,7 @@ def _run_kernel(grid: _Padded, s_flat: np.ndarray, cost0: np.ndarray, goal: int,
             kern.push(heap_node, heap_f, heap_h, pos, state, heap_size, s, gs + h, h)
     while True:
         code = kern.search_chunk(grid.occ, grid.stride_i, grid.stride_j, goal, grid.offsets,
-                                 grid.costs, grid.need, g, parent, state,
+                                 MOVES, grid.costs, grid.need, g, parent, state,
                                  heap_node, heap_f, heap_h, pos, heap_size,
                                  CHUNK_EXPANSIONS, counters)
         if code == kern.HEAP_FULL:
