@@ -8,6 +8,8 @@ pacing, same stamps:
 
 - ``zenoh``: :class:`~gcs.bus.zenoh_bus.ZenohBus` peer ↔ peer over ``tcp/127.0.0.1``; the
   receive side is the bus itself (decode, key check, latest-value cache, callback);
+- ``zenoh-raw``: the same publisher; the receiver is a bare ``zenoh`` session whose callback
+  only decodes — the difference to ``zenoh`` is what our bus layer costs;
 - ``udp``: one ``sendto`` per state on a bare UDP socket; the receiver thread decodes with
   the same :func:`gcs.bus.wire.decode`. That is the floor a bus on this machine could reach.
 
@@ -16,7 +18,8 @@ p99 / max over every state of the paced phase (this includes the wait behind the
 earlier states in a Python receiver), and of the first state of each tick alone (the
 transport's own latency, nothing queued before it); receiver CPU per state (process CPU time of
 this process over the phase / states received); then a burst of ``--burst`` states sent as
-fast as possible: states/s received and the fraction delivered. Ratios are zenoh / udp.
+fast as possible: states/s received and the fraction delivered. Ratios are zenoh / udp and
+zenoh / zenoh-raw.
 Also the wire codec (encode + decode of one state) against ``pickle`` of the same object.
 """
 
@@ -40,7 +43,7 @@ from gcs.clock import SharedClock
 from gcs.model.vehicle import LandedState, VehicleState
 
 FLEET = "bench"
-TRANSPORTS = ("zenoh", "udp")
+TRANSPORTS = ("zenoh", "zenoh-raw", "udp")
 _WAIT_S = 10.0
 
 
@@ -64,7 +67,7 @@ class _Sender:
 
     def __init__(self, transport: str, port: int, vehicles: int) -> None:
         self.transport = transport
-        if transport == "zenoh":
+        if transport != "udp":
             from gcs.bus.zenoh_bus import ZenohBus
 
             self.bus = ZenohBus(BusConfig(fleet=FLEET, connect=(f"tcp/127.0.0.1:{port}",),
@@ -77,13 +80,13 @@ class _Sender:
             self.address = ("127.0.0.1", port)
 
     def send(self, state: VehicleState) -> None:
-        if self.transport == "zenoh":
-            self.bus.publish_state(state)
-        else:
+        if self.transport == "udp":
             self.sock.sendto(wire.encode_state(state), self.address)
+        else:
+            self.bus.publish_state(state)
 
     def close(self) -> None:
-        if self.transport == "zenoh":
+        if self.transport != "udp":
             self.bus.close()
         else:
             self.sock.close()
@@ -150,6 +153,19 @@ class _Receiver:
             self.bus = ZenohBus(BusConfig(fleet=FLEET, listen=(f"tcp/127.0.0.1:{port}",),
                                           open_delay_s=0.05))
             self.bus.subscribe_states(inbox.take)
+        elif transport == "zenoh-raw":
+            import zenoh
+
+            from gcs.bus.keys import SwarmKeys, Topic
+            from gcs.bus.zenoh_bus import zenoh_config
+
+            self.session = zenoh.open(zenoh_config(BusConfig(
+                fleet=FLEET, listen=(f"tcp/127.0.0.1:{port}",), open_delay_s=0.05)))
+            self.session.declare_subscriber(
+                SwarmKeys(FLEET).all_of(Topic.VEHICLE_STATE),
+                zenoh.handlers.Callback(lambda sample: inbox.take(wire.decode(
+                    sample.payload.to_bytes(), expect=wire.Kind.VEHICLE_STATE)),
+                    indirect=False))
         else:
             self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
@@ -169,6 +185,8 @@ class _Receiver:
     def close(self) -> None:
         if self.transport == "zenoh":
             self.bus.close()
+        elif self.transport == "zenoh-raw":
+            self.session.close()
         else:
             self._stop.set()
             self.thread.join(timeout=2)
@@ -263,7 +281,18 @@ def _codec(repeats: int = 20000) -> dict:
 def run(args: argparse.Namespace) -> int:
     results = {t: _run_transport(t, args, args.port + k) for k, t in enumerate(TRANSPORTS)}
     z, u = results["zenoh"], results["udp"]
-    ratios = {
+    ratios = {"over_udp": _ratios(z, u), "over_zenoh_raw": _ratios(z, results["zenoh-raw"])}
+    print(json.dumps({
+        "bench": "bus", "python": platform.python_version(), "machine": platform.machine(),
+        "setup": {"vehicles": args.vehicles, "rate_hz": args.rate_hz, "seconds": args.seconds,
+                  "burst": args.burst, "state_bytes": len(wire.encode_state(_state(1, 0, 0)))},
+        **results, "ratio_zenoh": ratios, "codec": _codec(),
+    }, indent=2))
+    return 0
+
+
+def _ratios(z: dict, u: dict) -> dict:
+    return {
         "latency_p50": z["paced"]["latency_us"]["p50"] / u["paced"]["latency_us"]["p50"],
         "latency_p99": z["paced"]["latency_us"]["p99"] / u["paced"]["latency_us"]["p99"],
         "first_in_tick_latency_p50": (z["paced"]["first_in_tick_latency_us"]["p50"]
@@ -274,10 +303,3 @@ def run(args: argparse.Namespace) -> int:
                          / u["paced"]["receiver_cpu_us_per_state"]),
         "burst_states_per_s": z["burst"]["states_per_s"] / u["burst"]["states_per_s"],
     }
-    print(json.dumps({
-        "bench": "bus", "python": platform.python_version(), "machine": platform.machine(),
-        "setup": {"vehicles": args.vehicles, "rate_hz": args.rate_hz, "seconds": args.seconds,
-                  "burst": args.burst, "state_bytes": len(wire.encode_state(_state(1, 0, 0)))},
-        "zenoh": z, "udp": u, "ratio_zenoh_over_udp": ratios, "codec": _codec(),
-    }, indent=2))
-    return 0

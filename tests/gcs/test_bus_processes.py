@@ -214,3 +214,28 @@ def test_open_failures_are_bus_open_errors_naming_the_endpoints() -> None:
         taken.listen()
         with pytest.raises(BusOpenError, match="listen"):
             ZenohBus(BusConfig(listen=(endpoint(port),)))
+
+
+def test_gcs_router_refuses_a_bad_endpoint_in_one_line(capsys) -> None:
+    from gcs.cli import main
+
+    assert main(["router", "--listen", "tcp/127.0.0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["gcs: error: bus config: listen endpoint 'tcp/127.0.0.1' is not "
+                   "PROTO/HOST:PORT (e.g. tcp/127.0.0.1:7447)"]
+
+
+def test_bench_bus_delivers_every_state_on_both_transports(capsys) -> None:
+    from gcs.cli import main
+
+    port = free_port(61)
+    assert main(["bench", "bus", "--vehicles", "5", "--seconds", "0.3", "--burst", "300",
+                 "--port", str(port)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    for transport in ("zenoh", "zenoh-raw", "udp"):
+        paced, burst = doc[transport]["paced"], doc[transport]["burst"]
+        assert paced["sent"] == 5 * 9
+        assert paced["received"] == paced["sent"]
+        assert burst["received"] == burst["sent"] == 300
+        assert 0 < paced["latency_us"]["p50"] <= paced["latency_us"]["p99"]
+    assert doc["codec"]["wire"]["bytes"] == doc["setup"]["state_bytes"] == 81
