@@ -34,6 +34,7 @@ from gcs.link import (
     GroundLink,
     LinkConfig,
     NetworkConfig,
+    VehicleLost,
     WaitTimeout,
 )
 from gcs.link.preflight import (
@@ -199,7 +200,7 @@ async def _fly(scenario: Scenario, args: argparse.Namespace, clock: SharedClock)
         summary["status"] = status
         summary["phases"] = [vars(p) for p in mission.result.phases]
         summary["landed"] = mission.result.landed or status == "interrupted"
-    except (CommandError, WaitTimeout) as exc:
+    except (CommandError, WaitTimeout, MissionAborted) as exc:
         summary["error"] = str(exc)
     finally:
         separation.stop()
@@ -213,47 +214,71 @@ async def _fly(scenario: Scenario, args: argparse.Namespace, clock: SharedClock)
     return summary
 
 
+class MissionAborted(Exception):  # noqa: N818 (an outcome, caught below)
+    """A mission vehicle went silent: the mission stops, the rest of the fleet lands."""
+
+
 async def _run_with_operator(link: GroundLink, scenario: Scenario,
                              sysids: list[int]) -> tuple[str, WaypointMission]:
-    """Run the mission; Ctrl-C once → hold, twice → land on planned spots."""
+    """Run the mission. Ctrl-C once → hold, twice → land on planned spots; SIGTERM → both.
+    A vehicle lost (or a failed command) → every vehicle still heard lands; status "failed"."""
     loop = asyncio.get_running_loop()
     operator = Operator(link, sysids, scenario.separation)
     mission = WaypointMission(link, scenario, sysids, operator=operator)
     task = loop.create_task(mission.run())
     latch = InterruptLatch()
     land_now = asyncio.Event()
+    reason: list[str] = []  # why the mission task was cancelled: "signal" or a lost vehicle
 
-    stopped = [False]  # the mission was stopped by a signal (not cancelled from outside)
+    def stop(why: str) -> None:
+        if not reason:
+            reason.append(why)
+        task.cancel()
 
     def on_sigint() -> None:
         press = latch.press()
         print(f"gcs fly: Ctrl-C → {press.value}", file=sys.stderr, flush=True)
         if press is Press.HOLD:
-            stopped[0] = True
-            task.cancel()
+            stop("signal")
         elif press is Press.LAND:
             land_now.set()
 
-    def on_sigterm() -> None:  # stop: hold, then land at once (like Ctrl-C twice)
+    def on_sigterm() -> None:
         print("gcs fly: SIGTERM → land", file=sys.stderr, flush=True)
-        stopped[0] = True
-        task.cancel()
+        stop("signal")
         land_now.set()
+
+    def on_event(event) -> None:
+        if isinstance(event, VehicleLost) and event.sysid in sysids:
+            # No more setpoints for it: its own failsafe (checked in preflight) takes over,
+            # and it does not resume a stale reference should it come back.
+            link.stream.disable(event.sysid)
+            if not task.done():
+                stop(f"vehicle {event.sysid} lost ({event.silence_s:.1f} s silent)")
 
     loop.add_signal_handler(signal.SIGINT, on_sigint)
     loop.add_signal_handler(signal.SIGTERM, on_sigterm)
+    link.on_event(on_event)
     try:
         try:
             await task
             return "ok", mission
         except asyncio.CancelledError:
-            if not stopped[0]:
+            if not reason:
                 raise
+            if reason[0] != "signal":
+                raise MissionAborted(reason[0]) from None
+        except (CommandError, WaitTimeout) as exc:
+            await _land_the_rest(operator, exc)
+            raise
         (await operator.hold_all()).raise_first()
         print("gcs fly: fleet holding; Ctrl-C again to land", file=sys.stderr, flush=True)
         await land_now.wait()
         (await operator.land_all()).raise_first()
         return "interrupted", mission
+    except MissionAborted as exc:
+        await _land_the_rest(operator, exc)
+        raise
     finally:
         loop.remove_signal_handler(signal.SIGINT)
         loop.remove_signal_handler(signal.SIGTERM)
@@ -261,6 +286,16 @@ async def _run_with_operator(link: GroundLink, scenario: Scenario,
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
+
+
+async def _land_the_rest(operator: Operator, exc: BaseException) -> None:
+    """After a failure: hold and land every vehicle that is still heard (best effort)."""
+    print(f"gcs fly: mission failed ({exc}); landing every vehicle still heard",
+          file=sys.stderr, flush=True)
+    await operator.hold_all()
+    result = await operator.land_all()
+    for sysid, err in result.failed.items():
+        log.warning("vehicle %d: landing failed: %s", sysid, err)
 
 
 class _SeparationWatch:

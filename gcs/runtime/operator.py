@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from gcs.link.commands import CommandAccepted
+from gcs.link.quality import LiveState
 from gcs.model.separation import SeparationSpec
 from gcs.model.vehicle import LandedState
 from gcs.runtime.legs import StraightLinePlanner, check_leg
@@ -107,9 +108,19 @@ class Operator:
         self.planner = planner or StraightLinePlanner(vmax_m_s=1.0, amax_m_s2=1.0)
         self.landing_ne_m = landing_ne_m  # the scenario's landing layout, if any
 
-    def _positions(self) -> dict[int, np.ndarray]:
-        out = {}
+    def _heard(self) -> list[int]:
+        """The vehicles that are heard (not lost): the ones commands can reach."""
+        out = []
         for s in self.sysids:
+            route = self.link.network.route(s)
+            if route is not None and route.liveness.state is not LiveState.LOST:
+                out.append(s)
+        return out
+
+    def _positions(self) -> dict[int, np.ndarray]:
+        """Latest fleet-frame positions of the vehicles that are heard (not lost)."""
+        out = {}
+        for s in self._heard():
             snap = self.link.telemetry.snapshot(s)
             if snap is not None and snap.has_position:
                 out[s] = snap.pos_ned_m
@@ -126,7 +137,7 @@ class Operator:
             else:
                 await v.hold()
 
-        return await self.link.fleet(self.sysids).run(hold)
+        return await self.link.fleet(self._heard()).run(hold)
 
     async def disarm(self, sysid: int, force: bool = False) -> CommandAccepted:
         return await self.link.vehicle(sysid).disarm(force)

@@ -276,3 +276,43 @@ def test_a_killed_ground_station_leaves_no_simulated_vehicle_behind(tmp_path):
             proc.wait()
         if sim_pid is not None and not pid_gone(sim_pid):  # (only if the test failed)
             os.kill(sim_pid, signal.SIGTERM)  # the fleet our gcs fly started
+
+
+def test_a_lost_vehicle_aborts_the_mission_and_the_others_land(tmp_path):
+    path = scenario_copy(tmp_path, 100)
+    tlog = tmp_path / "lost.tlog"
+    proc = subprocess.Popen([GCS, "fly", str(path), "--per-process", "1", "--tlog", str(tlog),
+                             "-v"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=tmp_path)
+    stderr = StderrLines(proc)
+    frozen = None
+    try:
+        line = stderr.wait_for(r"simulated fleet up: sim-fleet pid \d+", 30)
+        sim_pid = int(re.search(r"pid (\d+)", line).group(1))
+        stderr.wait_for(r"phase 1: formation", 40)
+        frozen = min(_children(sim_pid))  # one vehicle process of our fleet: it goes silent
+        os.kill(frozen, signal.SIGSTOP)
+        t_stop = time.monotonic()
+        failed = stderr.wait_for(r"mission failed \(vehicle \d+ lost", 8)
+        assert time.monotonic() - t_stop < 4.5
+        os.kill(frozen, signal.SIGCONT)  # back, but without setpoints: its failsafe holds it
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if frozen is not None and not pid_gone(frozen):
+            os.kill(frozen, signal.SIGCONT)  # let it stop normally
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(40)
+    assert proc.returncode == 1
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["status"] == "failed"
+    lost = int(re.search(r"vehicle (\d+) lost", failed).group(1))
+    assert f"vehicle {lost} lost" in summary["error"]
+    assert pid_gone(summary["sim_pid"])
+    tracks, armed = read_tlog(tlog)
+    others = [s for s in load_scenario(path).fleet.sysids if s != lost]
+    assert len(others) == 3
+    for s in others:  # the rest of the fleet landed and disarmed
+        assert tracks[s][:, 2].min() < -1.7
+        assert tracks[s][-1][2] > -0.15
+        assert armed[s] is False
