@@ -32,79 +32,38 @@ import threading
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any, Self
 
 from gcs.bus import wire
 from gcs.bus.keys import InvalidKeyError, SwarmKeys, Topic
+from gcs.bus.subscription import (
+    BusClosedError,
+    BusError,
+    BusStats,
+    Closer,
+    NotSubscribedError,
+    Subscription,
+)
 from gcs.bus.wire import Kind, VehicleTrajectory, WireError
 from gcs.model.obstacle import ObstacleState
 from gcs.model.trajectory import Trajectory
 from gcs.model.vehicle import VehicleState
 
 log = logging.getLogger("gcs.bus")
+__all__ = ["BusClosedError", "BusError", "BusStats", "Closer", "LivelinessHandler",
+           "NotSubscribedError", "SampleHandler", "Subscription", "SwarmBus"]
 
-Closer = Callable[[], None]
 SampleHandler = Callable[[str, bytes], None]  # (key, payload)
 LivelinessHandler = Callable[[str, bool], None]  # (key, alive)
 
 _KIND = {Topic.VEHICLE_STATE: Kind.VEHICLE_STATE, Topic.TRAJECTORY: Kind.TRAJECTORY,
+         Topic.REFERENCE: Kind.TRAJECTORY,
          Topic.OBSTACLE_STATE: Kind.OBSTACLE_STATE}
 _SUBSCRIBE_CALL = {Topic.VEHICLE_STATE: "subscribe_states",
                    Topic.TRAJECTORY: "subscribe_trajectories",
+                   Topic.REFERENCE: "subscribe_references",
                    Topic.OBSTACLE_STATE: "subscribe_obstacles"}
 _LOGGED_REJECTS = 20  # log the first rejects in full, then only count them
-
-
-class BusError(Exception):
-    """The bus cannot do what was asked (closed, not subscribed, transport failure)."""
-
-
-class BusClosedError(BusError):
-    pass
-
-
-class NotSubscribedError(BusError):
-    pass
-
-
-@dataclass(frozen=True)
-class BusStats:
-    """Counters since the bus opened (a snapshot)."""
-
-    published: int = 0
-    received: int = 0  # valid samples delivered
-    rejected: int = 0  # samples that did not decode or did not match their key
-    stale: int = 0  # valid samples older than the cached one (not cached)
-    callback_errors: int = 0  # exceptions raised by user callbacks
-    last_error: str = ""
-
-
-class Subscription:
-    """An open subscription or liveliness token; :meth:`close` it (idempotent) or use
-    ``with``. The bus closes whatever is still open when it closes."""
-
-    def __init__(self, closer: Closer, on_closed: Closer) -> None:
-        self._closer: Closer | None = closer
-        self._on_closed = on_closed
-        self._lock = threading.Lock()
-
-    @property
-    def closed(self) -> bool:
-        return self._closer is None
-
-    def close(self) -> None:
-        with self._lock:
-            closer, self._closer = self._closer, None
-        if closer is not None:
-            closer()
-            self._on_closed()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def _ident_of(message: wire.Message) -> int | str:
@@ -175,6 +134,13 @@ class SwarmBus(ABC):
         self._publish(self.keys.trajectory(vehicle_id),
                       wire.encode_trajectory(vehicle_id, trajectory), Topic.TRAJECTORY)
 
+    def publish_reference(self, vehicle_id: int, reference: Trajectory) -> None:
+        """Publish the global reference the local planner of ``vehicle_id`` should track.
+        There is no history: a planner that joins later sees the next publication, so
+        publish references again periodically (or on every replan)."""
+        self._publish(self.keys.reference(vehicle_id),
+                      wire.encode_trajectory(vehicle_id, reference), Topic.REFERENCE)
+
     def publish_obstacle(self, obstacle: ObstacleState) -> None:
         """Publish a moving obstacle's state on ``swarm/<fleet>/obstacle/<name>/state``."""
         self._publish(self.keys.obstacle_state(obstacle.name), wire.encode_obstacle(obstacle),
@@ -200,6 +166,13 @@ class SwarmBus(ABC):
         """Receive trajectories into :meth:`latest_trajectories` and ``callback``."""
         ident = None if vehicle_id is None else self.keys.trajectory(vehicle_id)
         return self._subscribe_topic(Topic.TRAJECTORY, ident, callback)
+
+    def subscribe_references(
+            self, callback: Callable[[VehicleTrajectory], Any] | None = None, *,
+            vehicle_id: int | None = None) -> Subscription:
+        """Receive global references into :meth:`latest_references` and ``callback``."""
+        ident = None if vehicle_id is None else self.keys.reference(vehicle_id)
+        return self._subscribe_topic(Topic.REFERENCE, ident, callback)
 
     def subscribe_obstacles(self, callback: Callable[[ObstacleState], Any] | None = None, *,
                             name: str | None = None) -> Subscription:
@@ -277,6 +250,10 @@ class SwarmBus(ABC):
     def latest_trajectories(self) -> dict[int, Trajectory]:
         """Newest (by start time) trajectory per vehicle id."""
         return {k: m.trajectory for k, m in self._latest(Topic.TRAJECTORY, None, None).items()}
+
+    def latest_references(self) -> dict[int, Trajectory]:
+        """Newest (by start time) global reference per vehicle id."""
+        return {k: m.trajectory for k, m in self._latest(Topic.REFERENCE, None, None).items()}
 
     def latest_obstacles(self, *, now_s: float | None = None,
                          max_age_s: float | None = None) -> dict[str, ObstacleState]:

@@ -3,7 +3,8 @@
 Layout (``<fleet>`` and names are single key chunks: letters, digits, ``_`` and ``-``)::
 
     swarm/<fleet>/vehicle/<id>/state         VehicleState of vehicle <id> (decimal sysid)
-    swarm/<fleet>/vehicle/<id>/trajectory    Trajectory planned for vehicle <id>
+    swarm/<fleet>/vehicle/<id>/trajectory    Trajectory planned for vehicle <id> (local planner)
+    swarm/<fleet>/vehicle/<id>/reference     its global reference (mission → local planner)
     swarm/<fleet>/obstacle/<name>/state      ObstacleState of moving obstacle <name>
     swarm/<fleet>/worker/<name>/alive        liveliness token of planning worker <name>
 
@@ -32,6 +33,7 @@ class Topic(Enum):
 
     VEHICLE_STATE = "vehicle_state"
     TRAJECTORY = "trajectory"
+    REFERENCE = "reference"
     OBSTACLE_STATE = "obstacle_state"
     WORKER_ALIVE = "worker_alive"
 
@@ -40,6 +42,7 @@ class Topic(Enum):
 _LAYOUT: dict[Topic, tuple[str, str]] = {
     Topic.VEHICLE_STATE: ("vehicle", "state"),
     Topic.TRAJECTORY: ("vehicle", "trajectory"),
+    Topic.REFERENCE: ("vehicle", "reference"),
     Topic.OBSTACLE_STATE: ("obstacle", "state"),
     Topic.WORKER_ALIVE: ("worker", "alive"),
 }
@@ -88,6 +91,9 @@ class SwarmKeys:
 
     def trajectory(self, vehicle_id: int) -> str:
         return self._key(Topic.TRAJECTORY, str(check_vehicle_id(vehicle_id)))
+
+    def reference(self, vehicle_id: int) -> str:
+        return self._key(Topic.REFERENCE, str(check_vehicle_id(vehicle_id)))
 
     def obstacle_state(self, name: str) -> str:
         return self._key(Topic.OBSTACLE_STATE, check_name("obstacle name", name))

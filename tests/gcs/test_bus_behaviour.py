@@ -279,3 +279,19 @@ def test_concurrent_publishers_and_readers_leave_the_newest_state_per_vehicle(
     latest = pair.sub.latest_states()
     assert {v: s.t_s for v, s in latest.items()} == {v: 1.49 for v in range(4)}
     assert pair.sub.stats().stale == 0  # one publisher per key: order is kept
+
+
+def test_references_and_trajectories_are_separate_topics(pair: Pair) -> None:
+    planned: list[VehicleTrajectory] = []
+    pair.sub.subscribe_trajectories(planned.append)
+    pair.sub.subscribe_references()
+    pair.settle(pair.pub.keys.reference(2))
+    pair.settle(pair.pub.keys.trajectory(2))
+    reference = Trajectory.hold(0.0, np.array([1.0, 1.0, -5.0]), duration_s=60.0)
+    local = Trajectory.hold(10.0, np.array([1.5, 1.0, -5.0]), duration_s=2.0)
+    pair.pub.publish_reference(2, reference)
+    pair.pub.publish_trajectory(2, local)
+    assert pair.eventually(lambda: 2 in pair.sub.latest_references() and len(planned) == 1)
+    assert pair.sub.latest_references()[2].t_end_s == 60.0
+    assert pair.sub.latest_trajectories()[2].t_start_s == 10.0
+    assert [m.trajectory.t_start_s for m in planned] == [10.0]  # no reference among them

@@ -190,6 +190,8 @@ def test_keys_layout_parse_and_matching() -> None:
     keys = SwarmKeys("tud27")
     assert keys.vehicle_state(3) == "swarm/tud27/vehicle/3/state"
     assert keys.trajectory(12) == "swarm/tud27/vehicle/12/trajectory"
+    assert keys.reference(12) == "swarm/tud27/vehicle/12/reference"
+    assert keys.parse(keys.reference(12)).topic is Topic.REFERENCE
     assert keys.obstacle_state("ball-1") == "swarm/tud27/obstacle/ball-1/state"
     assert keys.worker_alive("w0") == "swarm/tud27/worker/w0/alive"
     assert keys.all_of(Topic.VEHICLE_STATE) == "swarm/tud27/vehicle/*/state"
