@@ -200,6 +200,8 @@ class SwarmBus(ABC):
         """Runs on the transport's thread: must never raise."""
         try:
             parsed = self.keys.parse(key)
+            if parsed.topic is not topic:
+                raise InvalidKeyError(f"{key} is not a {topic.value} key")
             message = wire.decode(payload, expect=_KIND[topic])
             ident = _ident_of(message)
             expected = parsed.name if parsed.vehicle_id is None else parsed.vehicle_id
@@ -332,11 +334,13 @@ class SwarmBus(ABC):
     def _on_liveliness(self, key: str, alive: bool,
                        callback: Callable[[str, bool], Any] | None) -> None:
         try:
-            name = self.keys.parse(key).name
+            parsed = self.keys.parse(key)
+            if parsed.topic is not Topic.WORKER_ALIVE or parsed.name is None:
+                raise InvalidKeyError(f"{key} is not a worker liveliness key")
         except InvalidKeyError as exc:
             self._count_reject(key, exc)
             return
-        assert name is not None
+        name = parsed.name
         with self._cond:
             changed = (name in self._workers) != alive
             if alive:

@@ -295,3 +295,17 @@ def test_references_and_trajectories_are_separate_topics(pair: Pair) -> None:
     assert pair.sub.latest_references()[2].t_end_s == 60.0
     assert pair.sub.latest_trajectories()[2].t_start_s == 10.0
     assert [m.trajectory.t_start_s for m in planned] == [10.0]  # no reference among them
+
+
+def test_a_bus_receives_its_own_publications_and_so_do_others(pair: Pair) -> None:
+    mine: list[VehicleState] = []
+    theirs: list[VehicleState] = []
+    pair.pub.subscribe_states(mine.append)
+    pair.sub.subscribe_states(theirs.append)
+    pair.settle(pair.pub.keys.vehicle_state(8))
+    assert pair.sub.wait_subscribed(pair.sub.keys.vehicle_state(8), WAIT_S)
+    pair.pub.publish_state(sample_state(8, 1))
+    pair.sub.publish_state(sample_state(8, 2))  # a second publisher of the same key
+    assert pair.pub.wait_for(lambda: len(mine) == 2, WAIT_S)
+    assert pair.eventually(lambda: len(theirs) == 2)
+    assert pair.pub.latest_states()[8].t_s == pair.sub.latest_states()[8].t_s == 0.02
