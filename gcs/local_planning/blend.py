@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
 
 import numpy as np
 
@@ -35,6 +34,7 @@ from gcs.local_planning.planes import (
     NeighbourObservation,
     NeighbourTable,
     ObstacleObservation,
+    PlaneSet,
     build_planes,
 )
 from gcs.local_planning.qp import OCTAGON
@@ -58,7 +58,7 @@ def clip_bias(mpc: MpcParams, apf: ApfParams, acc_ned_m_s2: np.ndarray) -> np.nd
     return out
 
 
-def _finite_obstacle(o: ObstacleObservation) -> bool:
+def finite_obstacle(o: ObstacleObservation) -> bool:
     """All of the observation's numbers finite (a NaN or ±inf anywhere makes the sum so)."""
     total = float(np.sum(o.pos_ned_m)) + float(np.sum(o.vel_ned_m_s)) + float(o.radius_m)
     return math.isfinite(total) and (o.height_m is None or math.isfinite(o.height_m))
@@ -95,7 +95,7 @@ class LocalPlanner:
         p = self.mpc_params
         times = t_s + self._t_rel
         ref = sample_many(reference, times)
-        obs = [o for o in obstacles if _finite_obstacle(o)]
+        obs = [o for o in obstacles if finite_obstacle(o)]
         table = (neighbours if isinstance(neighbours, NeighbourTable) else
                  NeighbourTable.build(list(neighbours), t_s, p.dt_s, p.horizon_steps))
         table = table.without(self.vehicle_id)
@@ -103,20 +103,35 @@ class LocalPlanner:
         planes = build_planes(p_pred, t_s, p.dt_s, obs, table, self.spec, p.obstacle_margin_m,
                               p.neighbour_margin_m, p.max_planes_per_step, p.plane_range_m,
                               self.vehicle_id, self._plane_keys)
+        return self.solve_planes(t_s, pos_ned_m, vel_ned_m_s, ref.pos_ned_m, ref.vel_ned_m_s,
+                                 planes, obs, table.pos_ned_m, time.perf_counter() - t0)
+
+    def solve_planes(self, t_s: float, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
+                     ref_pos_ned_m: np.ndarray, ref_vel_ned_m_s: np.ndarray, planes: PlaneSet,
+                     obstacles: list[ObstacleObservation], neighbour_pos_ned_m: np.ndarray,
+                     build_s: float = 0.0) -> LocalPlan:
+        """The rest of :meth:`step` once the planes are built (also fleet.plan_many's per-
+        vehicle part): APF bias, then the MPC. ``ref_*`` (N+1, 3) at t + k·dt; obstacles
+        finite; neighbour positions (M, 3) without this vehicle; ``build_s`` (seconds) the
+        caller's share of building, reported in the stats."""
         self._plane_keys = planes.keys
         t1 = time.perf_counter()
         bias = np.zeros(3)
         pos = np.array(pos_ned_m, float)  # copies: the caller may update its state in place
         vel = np.array(vel_ned_m_s, float)
         if self.apf_params.enabled and math.isfinite(float(np.sum(pos))):
-            self.last_field = self.field.evaluate(pos, ref.pos_ned_m[0], obs, table.pos_ned_m)
-            bias = clip_bias(p, self.apf_params, self.last_field.total)
+            self.last_field = self.field.evaluate(pos, ref_pos_ned_m[0], obstacles,
+                                                  neighbour_pos_ned_m)
+            bias = clip_bias(self.mpc_params, self.apf_params, self.last_field.total)
         t2 = time.perf_counter()
-        self.last_problem = MpcProblem(t_s, pos, vel, ref.pos_ned_m, ref.vel_ned_m_s, planes,
+        self.last_problem = MpcProblem(t_s, pos, vel, ref_pos_ned_m, ref_vel_ned_m_s, planes,
                                        bias)
-        plan = self.solver.solve(self.last_problem)
-        stats = replace(plan.stats, build_s=plan.stats.build_s + (t1 - t0), apf_s=t2 - t1)
-        return replace(plan, stats=stats)
+        return self.solver.solve(self.last_problem, extra_build_s=build_s, apf_s=t2 - t1)
+
+    @property
+    def plane_keys(self) -> np.ndarray | None:
+        """Who held each plane slot last step (for the next step's incumbency)."""
+        return self._plane_keys
 
     def _predicted_positions(self, times: np.ndarray, ref_pos: np.ndarray) -> np.ndarray:
         """Where the vehicle will be at steps 1..N: the previous plan, else the reference.

@@ -49,11 +49,17 @@ class DoubleIntegrator:
         """States x_0..x_N (N+1, 6) from ``x0`` (6,) under inputs ``u`` (N, 3), vectorised."""
         u = np.asarray(u, float).reshape(-1, NU)
         dt = self.dt_s
-        vel = np.vstack([x0[VEL], x0[VEL] + dt * np.cumsum(u, axis=0)])
+        out = np.empty((len(u) + 1, NX))
+        out[0] = x0
+        vel = out[:, VEL]
+        np.cumsum(u, axis=0, out=vel[1:])
+        vel[1:] *= dt
+        vel[1:] += x0[VEL]
         # p_{k+1} = p_k + dt·v_k + dt²/2·a_k  →  cumulative sum of the increments.
-        inc = dt * vel[:-1] + 0.5 * dt**2 * u
-        pos = np.vstack([x0[POS], x0[POS] + np.cumsum(inc, axis=0)])
-        return np.hstack([pos, vel])
+        pos = out[:, POS]
+        np.cumsum(dt * vel[:-1] + (0.5 * dt**2) * u, axis=0, out=pos[1:])
+        pos[1:] += x0[POS]
+        return out
 
 
 def state(pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray) -> np.ndarray:

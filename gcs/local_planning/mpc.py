@@ -13,6 +13,7 @@ trajectory is always finite and whose accelerations are always inside the input 
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from enum import Enum
@@ -21,6 +22,7 @@ import numpy as np
 import osqp
 
 from gcs.local_planning.model import NU, NX, POS, VEL, DoubleIntegrator, state
+from gcs.local_planning.osqp_core import OsqpCore
 from gcs.local_planning.params import MpcParams
 from gcs.local_planning.planes import PlaneSet
 from gcs.local_planning.qp import (
@@ -30,6 +32,7 @@ from gcs.local_planning.qp import (
     LinearCost,
     build_matrices,
     clip_acceleration,
+    clip_vector,
     slack_scale,
 )
 from gcs.local_planning.reference import sample_many
@@ -106,34 +109,6 @@ class MpcProblem:
     bias_ned_m_s2: np.ndarray  # (3,) APF bias (zeros when off)
 
 
-class OsqpCore:
-    """OSQP through its extension object: the Python wrapper's per-call bookkeeping (an
-    info namespace, ±∞ clipping through an importlib lookup) cost more than a warm solve's
-    iterations here. Semantics are the wrapper's (osqp 1.x); l/u are clipped to OSQP_INFTY."""
-
-    def __init__(self, p_mat, q, a_mat, lo, hi, **settings) -> None:
-        self._wrapper = osqp.OSQP()
-        self._wrapper.setup(p_mat, q, a_mat, lo, hi, **settings)
-        self._core = self._wrapper._solver  # the ext OSQPSolver
-        self._inf = float(self._wrapper.constant("OSQP_INFTY"))
-
-    def update(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               ax: np.ndarray | None) -> None:
-        self._core.update_data_vec(q=q, l=np.maximum(lo, -self._inf),
-                                   u=np.minimum(hi, self._inf))
-        if ax is not None:
-            self._core.update_data_mat(P_x=None, P_i=None, A_x=ax, A_i=None)
-
-    def warm_start(self, x: np.ndarray | None = None, y: np.ndarray | None = None) -> None:
-        self._core.warm_start(x, y)
-
-    def solve(self) -> tuple[int, int, str, np.ndarray | None]:
-        """(status value, iterations, status text, primal solution)."""
-        self._core.solve()
-        info = self._core.info
-        return int(info.status_val), int(info.iter), str(info.status), self._core.solution.x
-
-
 @dataclass(frozen=True)
 class QpRecord:
     """The QP one step actually solved (for replaying through peer solvers)."""
@@ -174,22 +149,28 @@ class MpcSolver:
         self._cold: np.ndarray | None = None
         self._times = params.dt_s * np.arange(self.layout.steps + 1)
         self._lever = params.dt_s**2 * (np.arange(1, self.layout.steps + 1) - 0.5)
+        self._shift_index: dict[int, np.ndarray] = {}
 
     @property
     def last_plan(self) -> Trajectory | None:
         """The previous output trajectory (for plane construction and fallbacks)."""
         return self._last
 
-    def solve(self, problem: MpcProblem) -> LocalPlan:
-        """One MPC step. Never raises for numeric input; the plan is finite and in bounds."""
-        t0 = time.perf_counter()
+    def solve(self, problem: MpcProblem, *, extra_build_s: float = 0.0,
+              apf_s: float = 0.0) -> LocalPlan:
+        """One MPC step. Never raises for numeric input; the plan is finite and in bounds.
+
+        ``extra_build_s`` / ``apf_s`` (seconds, measured by the caller: plane construction,
+        potential field) are added to the returned stats' ``build_s`` / ``apf_s``."""
+        t0 = time.perf_counter() - extra_build_s
         x0 = state(problem.pos_ned_m, problem.vel_ned_m_s)
         if not _sane_state(x0):
-            return self._fallback(problem, PlanStatus.BRAKING_INVALID_STATE, t0, "not_run")
+            return self._fallback(problem, PlanStatus.BRAKING_INVALID_STATE, t0, "not_run",
+                                  apf_s=apf_s)
         lay = self.layout
         ref = np.hstack([problem.ref_pos_ned_m, problem.ref_vel_ned_m_s])
-        bias = np.array(problem.bias_ned_m_s2, float)
-        bias[~np.isfinite(bias)] = 0.0
+        bias = [b if math.isfinite(b) else 0.0
+                for b in np.asarray(problem.bias_ned_m_s2, float).tolist()]
         planes = problem.planes
         active = planes.active & np.isfinite(planes.offsets) & np.all(
             np.isfinite(planes.normals), axis=-1)
@@ -203,7 +184,7 @@ class MpcSolver:
         self._warm_start(problem.t_s)
         status_val, iterations, status_text, z = self._solver.solve()
         t2 = time.perf_counter()
-        finite = z is not None and bool(np.all(np.isfinite(z)))
+        finite = z is not None and math.isfinite(float(z.sum()))  # inf, NaN → not finite
         acc = (clip_acceleration(self.params, z[lay.u0:lay.s0].reshape(lay.steps, NU))
                if finite else None)
         ok = finite and (status_val in _SOLVED or (
@@ -214,20 +195,22 @@ class MpcSolver:
         if not ok:
             return self._fallback(problem, PlanStatus.BRAKING_SOLVER_FAILED, t0,
                                   status_text, iterations=iterations,
-                                  x0=x0, solve_s=t2 - t1)
+                                  x0=x0, solve_s=t2 - t1, apf_s=apf_s)
         self._last_z = z.copy()
         if self.record:
             self.last_qp = QpRecord(problem, x0, self._normals.copy(), offsets.copy(),
                                     active.copy(), lo.copy(), hi.copy(), acc[0].copy())
-        acc, bias_fraction = self._add_bias(x0, acc, bias, offsets, active)
-        traj = self._trajectory(problem.t_s, x0, acc)
+        xs = self.model.rollout(x0, acc)
+        acc, bias_fraction = self._add_bias(xs, acc, bias, offsets, active)
+        traj = self._trajectory(problem.t_s, x0, acc, xs)
         slack = z[lay.s0:] / slack_scale(self.params)
         status = (PlanStatus.OPTIMAL if status_val == _SOLVED[0]
                   else PlanStatus.INACCURATE)
+        used = active.any(axis=0)
         stats = SolveStats(status_text, iterations, t1 - t0, t2 - t1,
                            matrix_updated, int(active.sum()),
-                           float(max(0.0, np.max(np.where(active.any(axis=0), slack, 0.0)))),
-                           bias_fraction=bias_fraction)
+                           max(0.0, float(slack[used].max())) if used.any() else 0.0,
+                           apf_s=apf_s, bias_fraction=bias_fraction)
         return LocalPlan(status, traj, stats)
 
     def _place_normals(self, planes: PlaneSet, active: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -250,29 +233,41 @@ class MpcSolver:
         self._ax[self.mats.normal_data_index] = self._normals
         return planes.offsets, True
 
-    def _add_bias(self, x0: np.ndarray, acc: np.ndarray, bias: np.ndarray, offsets: np.ndarray,
-                  active: np.ndarray) -> tuple[np.ndarray, float]:
+    def _add_bias(self, xs: np.ndarray, acc: np.ndarray, bias: list[float],
+                  offsets: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, float]:
         """a_0 ← clip(a*_0 + β·b) for the largest β in (1, ½, 0) that violates no active
         plane more than the MPC's own solution does (see blend.py for the rationale).
 
         Changing a_0 by δ moves p_k (k ≥ 1) by δ·dt²·(k − ½), so the margins follow without a
-        rollout: m_k(δ) = m_k + (n_k·δ)·dt²·(k − ½)."""
+        rollout: m_k(δ) = m_k + (n_k·δ)·dt²·(k − ½).
+
+        ``xs`` (N+1, 6) is the rollout of ``acc``; when a_0 changes it is corrected in place
+        to the rollout of the returned accelerations (p_k += δ·dt²·(k − ½), v_k += δ·dt)."""
         if not (bias[0] or bias[1] or bias[2]):
             return acc, 0.0
+        first = acc[0].tolist()
         if not active.any():
-            out = acc.copy()
-            out[0] = clip_acceleration(self.params, acc[0] + bias)
-            return out, 1.0
-        margin = self._plane_margins(x0, acc, offsets)
-        own = float(np.min(margin[active]))
+            a0 = clip_vector(self.params, [a + b for a, b in zip(first, bias, strict=True)])
+            return self._apply_first(xs, acc, a0), 1.0
+        margin = (np.einsum("kpi,ki->kp", self._normals, xs[1:, POS]) - offsets)[active]
+        normals = self._normals[active]
+        lever = np.broadcast_to(self._lever[:, None], active.shape)[active]
+        own = float(margin.min())
         for beta in (1.0, 0.5):
-            a0 = clip_acceleration(self.params, acc[0] + beta * bias)
-            shift = (self._normals @ (a0 - acc[0])) * self._lever[:, None]
-            if float(np.min((margin + shift)[active])) >= min(own, 0.0) - 1e-6:
-                out = acc.copy()
-                out[0] = a0
-                return out, beta
+            a0 = clip_vector(self.params, [a + beta * b for a, b in zip(first, bias, strict=True)])
+            delta = np.array([a0[0] - first[0], a0[1] - first[1], a0[2] - first[2]])
+            if float((margin + (normals @ delta) * lever).min()) >= min(own, 0.0) - 1e-6:
+                return self._apply_first(xs, acc, a0), beta
         return acc, 0.0
+
+    def _apply_first(self, xs: np.ndarray, acc: np.ndarray, a0: list[float]) -> np.ndarray:
+        """acc with a_0 = ``a0``; ``xs`` corrected in place to its rollout."""
+        out = acc.copy()
+        out[0] = a0
+        delta = out[0] - acc[0]
+        xs[1:, POS] += self._lever[:, None] * delta
+        xs[1:, VEL] += self.params.dt_s * delta
+        return out
 
     def _plane_margins(self, x0: np.ndarray, acc: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """(N, P) n·p_k − b for the rollout of ``acc`` (matrix normals)."""
@@ -286,28 +281,28 @@ class MpcSolver:
             if self._cold is not None:
                 self._solver.warm_start(x=self._cold, y=np.zeros(self.layout.n_row))
             return
-        lay = self.layout
         shift = round((t_s - self._last.t_start_s) / self.params.dt_s)
         if shift <= 0:
             return
-        shift = min(shift, lay.steps)
-        x = self._last_z[:lay.u0].reshape(lay.steps + 1, NX)
-        u = self._last_z[lay.u0:lay.s0].reshape(lay.steps, NU)
-        x = np.vstack([x[shift:], np.repeat(x[-1:], shift, axis=0)])
-        u = np.vstack([u[shift:], np.repeat(u[-1:], shift, axis=0)])
-        s = self._last_z[lay.s0:]
-        self._solver.warm_start(x=np.concatenate([x.ravel(), u.ravel(), s]))
+        shift = min(shift, self.layout.steps)
+        index = self._shift_index.get(shift)
+        if index is None:
+            index = self._shift_index[shift] = shifted_index(self.layout, shift)
+        self._solver.warm_start(x=self._last_z[index])
 
-    def _trajectory(self, t_s: float, x0: np.ndarray, acc: np.ndarray) -> Trajectory:
-        xs = self.model.rollout(x0, acc)
-        acc_samples = np.vstack([acc, acc[-1:]])  # a_k holds over [t_k, t_k+1)
+    def _trajectory(self, t_s: float, x0: np.ndarray, acc: np.ndarray,
+                    xs: np.ndarray | None = None) -> Trajectory:
+        """The plan: ``xs`` (the rollout of ``acc`` from x0, computed when not given)."""
+        if xs is None:
+            xs = self.model.rollout(x0, acc)
+        acc_samples = np.concatenate([acc, acc[-1:]])  # a_k holds over [t_k, t_k+1)
         traj = Trajectory(t_s + self._times, xs[:, POS], xs[:, VEL], acc_samples)
         self._last = traj
         return traj
 
     def _fallback(self, problem: MpcProblem, status: PlanStatus, t0: float, osqp_status: str,
                   iterations: int = 0, x0: np.ndarray | None = None,
-                  solve_s: float = 0.0) -> LocalPlan:
+                  solve_s: float = 0.0, apf_s: float = 0.0) -> LocalPlan:
         if x0 is None:
             x0 = self._estimate_state(problem)
         acc = braking_accelerations(self.params, x0[VEL])
@@ -319,7 +314,7 @@ class MpcSolver:
         z = np.concatenate([xs.ravel(), acc.ravel(), np.zeros(lay.planes)])
         self._solver.warm_start(x=z, y=np.zeros(lay.n_row))
         stats = SolveStats(str(osqp_status), iterations, time.perf_counter() - t0 - solve_s,
-                           solve_s, False, 0, float("nan"))
+                           solve_s, False, 0, float("nan"), apf_s=apf_s)
         return LocalPlan(status, traj, stats)
 
     def _estimate_state(self, problem: MpcProblem) -> np.ndarray:
@@ -337,7 +332,20 @@ class MpcSolver:
 
 def _sane_state(x: np.ndarray) -> bool:
     """Finite, and inside the sanity limits (a NaN fails every comparison)."""
-    return bool(np.abs(x[POS]).max() < SANE_POSITION_M and np.abs(x[VEL]).max() < SANE_SPEED_M_S)
+    v = x.tolist()
+    return (abs(v[0]) < SANE_POSITION_M and abs(v[1]) < SANE_POSITION_M
+            and abs(v[2]) < SANE_POSITION_M and abs(v[3]) < SANE_SPEED_M_S
+            and abs(v[4]) < SANE_SPEED_M_S and abs(v[5]) < SANE_SPEED_M_S)
+
+
+def shifted_index(layout: Layout, shift: int) -> np.ndarray:
+    """Indices into z giving z shifted by ``shift`` steps: x and a advance, the last
+    sample repeats; slacks stay (the warm start of the next step)."""
+    x_steps = np.minimum(np.arange(layout.steps + 1) + shift, layout.steps)
+    u_steps = np.minimum(np.arange(layout.steps) + shift, layout.steps - 1)
+    x_idx = layout.x_index(x_steps[:, None], np.arange(NX)[None, :]).ravel()
+    u_idx = layout.u_index(u_steps[:, None], np.arange(NU)[None, :]).ravel()
+    return np.concatenate([x_idx, u_idx, np.arange(layout.s0, layout.n_var)])
 
 
 def braking_accelerations(params: MpcParams, vel_ned_m_s: np.ndarray) -> np.ndarray:

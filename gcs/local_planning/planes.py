@@ -41,7 +41,7 @@ NEIGHBOUR_KEY_BASE = 1 << 32  # slot keys: obstacle i → i, neighbour id → ba
 # slot (and the matrix) every step.
 INCUMBENT_BONUS_M = 0.05
 NEIGHBOUR_SHORTLIST = 2  # neighbours considered for planes: this many × max_planes, nearest
-_FALLBACK_NORMAL = np.array([1.0, 0.0, 0.0])
+FALLBACK_NORMAL = np.array([1.0, 0.0, 0.0])
 
 
 @dataclass(frozen=True)
@@ -90,7 +90,7 @@ class PlaneSet:
 
     @classmethod
     def empty(cls, steps: int, max_planes: int) -> PlaneSet:
-        normals = np.broadcast_to(_FALLBACK_NORMAL, (steps, max_planes, 3)).copy()
+        normals = np.broadcast_to(FALLBACK_NORMAL, (steps, max_planes, 3)).copy()
         zeros = np.zeros((steps, max_planes))
         no = np.zeros((steps, max_planes), bool)
         return cls(normals, zeros, no, np.zeros((steps, max_planes, 3)), zeros.copy(), no.copy(),
@@ -113,8 +113,8 @@ def sphere_planes(p_veh: np.ndarray, centre: np.ndarray, radius: np.ndarray,
                   clearance_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Normals (M, N, 3) and offsets (M, N) for spheres: n = unit(p − c), b = n·c + r + d."""
     n_sph, bad = _unit(p_veh - centre)
-    n_sph[bad] = _FALLBACK_NORMAL
-    offset = np.einsum("mki,mki->mk", n_sph, centre) + (radius[:, None] + clearance_m)
+    n_sph[bad] = FALLBACK_NORMAL
+    offset = np.einsum("...i,...i->...", n_sph, centre) + (radius[..., None] + clearance_m)
     return n_sph, offset
 
 
@@ -124,29 +124,31 @@ def obstacle_planes(p_veh: np.ndarray, centre: np.ndarray, radius: np.ndarray,
 
     ``p_veh`` (N, 3) predicted vehicle positions; ``centre`` (M, N, 3) predicted sphere centres
     or cylinder base centres; ``radius`` (M,); ``height`` (M,), NaN for a sphere. Returns
-    normals (M, N, 3) and offsets (M, N) with n·p ≥ b on the allowed side.
+    normals (M, N, 3) and offsets (M, N) with n·p ≥ b on the allowed side. Batches over
+    vehicles work the same with a leading axis: p_veh (V, 1, N, 3), centre (V, M, N, 3),
+    radius and height (V, M).
     """
-    is_cyl = np.isfinite(height)[:, None]
+    is_cyl = np.isfinite(height)[..., None]
     if not is_cyl.any():
         return sphere_planes(p_veh, centre, radius, clearance_m)
-    p = np.broadcast_to(p_veh, centre.shape)
-    r = radius[:, None, None]
+    p = np.broadcast_to(p_veh, centre.shape)  # (V, M, N, 3) batches: centre pre-broadcast
+    r = radius[..., None, None]
     # Sphere: outward normal from the centre (also right when p is inside).
     n_sph, _ = _unit(p - centre)
     cp_sph = centre + r * n_sph
     # Cylinder: closest point by clamping radially and in height.
     d_ne = p[..., :2] - centre[..., :2]
     u_ne, on_axis = _unit(d_ne)
-    u_ne[on_axis] = _FALLBACK_NORMAL[:2]  # on the axis: any radial direction is nearest
+    u_ne[on_axis] = FALLBACK_NORMAL[:2]  # on the axis: any radial direction is nearest
     rr = np.linalg.norm(d_ne, axis=-1)
     z_bot = centre[..., 2]
-    z_top = z_bot - np.where(np.isfinite(height), height, 0.0)[:, None]
+    z_top = z_bot - np.where(np.isfinite(height), height, 0.0)[..., None]
     cp_cyl = np.concatenate([
-        centre[..., :2] + u_ne * np.minimum(rr, radius[:, None])[..., None],
+        centre[..., :2] + u_ne * np.minimum(rr, radius[..., None])[..., None],
         np.clip(p[..., 2], z_top, z_bot)[..., None]], axis=-1)
     n_out, inside = _unit(p - cp_cyl)
     # Inside the cylinder: the nearest face's outward normal.
-    to_side = radius[:, None] - rr
+    to_side = radius[..., None] - rr
     to_top = p[..., 2] - z_top
     to_bot = z_bot - p[..., 2]
     side_n = np.concatenate([u_ne, np.zeros_like(rr)[..., None]], axis=-1)
@@ -155,15 +157,15 @@ def obstacle_planes(p_veh: np.ndarray, centre: np.ndarray, radius: np.ndarray,
     n_in = np.where((face == 0)[..., None], side_n, np.where((face == 1)[..., None], up, -up))
     n_cyl = np.where(inside[..., None], n_in, n_out)
     cp_in = np.where((face == 0)[..., None], centre + np.concatenate(
-        [u_ne * radius[:, None, None], (p[..., 2] - centre[..., 2])[..., None]], axis=-1),
+        [u_ne * radius[..., None, None], (p[..., 2] - centre[..., 2])[..., None]], axis=-1),
         np.where((face == 1)[..., None], np.concatenate([p[..., :2], z_top[..., None]], -1),
                  np.concatenate([p[..., :2], z_bot[..., None]], -1)))
     cp_cyl = np.where(inside[..., None], cp_in, cp_cyl)
     normal = np.where(is_cyl[..., None], n_cyl, n_sph)
     closest = np.where(is_cyl[..., None], cp_cyl, cp_sph)
     degenerate = np.linalg.norm(normal, axis=-1) < 0.5
-    normal = np.where(degenerate[..., None], _FALLBACK_NORMAL, normal)
-    offset = np.einsum("mki,mki->mk", normal, closest) + clearance_m
+    normal = np.where(degenerate[..., None], FALLBACK_NORMAL, normal)
+    offset = np.einsum("...i,...i->...", normal, closest) + clearance_m
     return normal, offset
 
 
@@ -181,13 +183,13 @@ def neighbour_planes(p_veh: np.ndarray, q_nb: np.ndarray, spec: SeparationSpec,
     d_h = np.linalg.norm(d[..., :2], axis=-1)
     stacked = np.abs(d[..., 2]) / spec.vertical_m > d_h / spec.horizontal_m
     u_h, flat_bad = _unit(np.concatenate([d[..., :2], np.zeros_like(d_h)[..., None]], axis=-1))
-    u_h = np.where(flat_bad[..., None], sign[:, None, None] * _FALLBACK_NORMAL, u_h)
+    u_h = np.where(flat_bad[..., None], sign[..., None, None] * FALLBACK_NORMAL, u_h)
     u_v = np.zeros_like(d)
     u_v[..., 2] = np.where(d[..., 2] >= 0, 1.0, -1.0)
     normal = np.where(stacked[..., None], u_v, u_h)
     sep = np.where(stacked, spec.vertical_m, spec.horizontal_m) + margin_m
     mid = 0.5 * (p + q_nb)
-    offset = np.einsum("mki,mki->mk", normal, mid) + 0.5 * sep
+    offset = np.einsum("...i,...i->...", normal, mid) + 0.5 * sep
     return normal, offset
 
 
@@ -277,7 +279,14 @@ class Candidates:
     keys: np.ndarray  # (M,) int64
 
 
-def _assign_slots(chosen_keys: np.ndarray, previous: np.ndarray) -> np.ndarray:
+def shortlist(min_dist: np.ndarray, keep: int) -> np.ndarray:
+    """Indices of the ``keep`` smallest entries along the last axis, in their original
+    order; ties go to the lower index (deterministic, so a batch over vehicles that masks
+    each vehicle's own entry with +inf picks exactly what the per-vehicle call picks)."""
+    return np.sort(np.argsort(min_dist, axis=-1, kind="stable")[..., :keep], axis=-1)
+
+
+def assign_slots(chosen_keys: np.ndarray, previous: np.ndarray) -> np.ndarray:
     """Slot of each chosen key: its previous slot if it had one, else the first free one."""
     prev = previous.tolist()
     keys = chosen_keys.tolist()
@@ -305,7 +314,7 @@ def select_planes(cand: Candidates, p_veh: np.ndarray, max_planes: int, range_m:
     score = np.where(cand.distance.min(axis=1) <= range_m, margin, np.inf)
     chosen = np.argsort(score, kind="stable")[:max_planes]
     chosen = chosen[np.isfinite(score[chosen])]
-    slots = _assign_slots(cand.keys[chosen], previous)
+    slots = assign_slots(cand.keys[chosen], previous)
     plane_set.normals[:, slots] = np.swapaxes(cand.normals[chosen], 0, 1)
     plane_set.offsets[:, slots] = cand.offsets[chosen].T
     plane_set.active[:, slots] = True
@@ -353,11 +362,11 @@ def build_planes(p_veh: np.ndarray, t_now_s: float, dt_s: float,
         keep = max_planes * NEIGHBOUR_SHORTLIST
         ids = table.ids
         if len(ids) > keep:
-            near = np.argpartition(dist.min(axis=1), keep - 1)[:keep]
+            near = shortlist(dist.min(axis=1), keep)
             q, dist, ids = q[near], dist[near], ids[near]
         n, b = neighbour_planes(p_veh, q, spec, neighbour_margin_m, tie_signs(own_id, ids))
         mid = 0.5 * (p_veh + q)
-        half = b - np.einsum("mki,mki->mk", n, mid)
+        half = b - np.einsum("...i,...i->...", n, mid)
         parts.append(Candidates(n, b, dist, mid, half, np.ones(len(ids), bool),
                                 NEIGHBOUR_KEY_BASE + ids))
     if not parts:

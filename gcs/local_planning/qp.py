@@ -252,12 +252,26 @@ class Bounds:
         return self.lo, self.hi
 
 
+_XY_ROWS_T = np.ascontiguousarray(BOUND_ROWS[[0, 1, 3, 4], :2].T)  # the octagon's normals
+
+
 def clip_acceleration(params: MpcParams, acc: np.ndarray) -> np.ndarray:
     """Scale (…, 3) accelerations radially into the octagon and clip z: exactly inside bounds."""
     a = np.array(acc, float)
     limit = params.acc_xy_max_m_s2 * OCTAGON
-    worst = np.abs(a[..., :2] @ BOUND_ROWS[[0, 1, 3, 4], :2].T).max(axis=-1)
+    worst = np.abs(a[..., :2] @ _XY_ROWS_T).max(axis=-1)
     scale = np.minimum(1.0, limit / np.maximum(worst, 1e-300))
     a[..., :2] *= scale[..., None]
-    a[..., 2] = np.clip(a[..., 2], -params.acc_up_max_m_s2, params.acc_down_max_m_s2)
+    np.clip(a[..., 2], -params.acc_up_max_m_s2, params.acc_down_max_m_s2, out=a[..., 2])
     return a
+
+
+def clip_vector(params: MpcParams, acc: list[float]) -> list[float]:
+    """:func:`clip_acceleration` for one acceleration as three Python floats (no numpy)."""
+    x, y, z = acc
+    limit = params.acc_xy_max_m_s2 * OCTAGON
+    worst = max(abs(x), abs(y), abs(x * _S2 + y * _S2), abs(x * _S2 - y * _S2))
+    if worst > limit:
+        scale = limit / worst
+        x, y = x * scale, y * scale
+    return [x, y, min(max(z, -params.acc_up_max_m_s2), params.acc_down_max_m_s2)]
