@@ -1,9 +1,10 @@
 """``gcs fly`` as a user runs it (a subprocess that starts its own sim fleet): hello4 end to end
 in real time, checked from its JSON summary and its tlog; Ctrl-C once holds, twice lands on
-planned spots; --no-sim refuses bad failsafes and never stops vehicles it did not start; a
-SIGKILLed ground station leaves no simulated vehicle behind; bad input is one line, exit 2.
-Budget: ~70 s (hello4 real time ~25 s, Ctrl-C at speedup 2 ~10 s, --no-sim ~14 s, kill ~5 s,
-bad input ~6 s)."""
+planned spots; a vehicle going silent aborts the mission and the others land; --no-sim
+refuses bad failsafes and never stops vehicles it did not start; a SIGKILLed ground station
+leaves no simulated vehicle behind; bad input is one line, exit 2.
+Budget: ~85 s (hello4 real time ~25 s, Ctrl-C at speedup 2 ~10 s, lost vehicle ~16 s,
+--no-sim ~14 s, kill ~5 s, bad input ~6 s)."""
 
 import json
 import os
