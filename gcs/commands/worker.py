@@ -79,6 +79,13 @@ def _offset(args: argparse.Namespace) -> float:
     return value
 
 
+def _stop_on_eof(stop: threading.Event) -> None:
+    """Stop when stdin closes: the ground station that started us has gone (even SIGKILLed)."""
+    while sys.stdin.readline():
+        pass
+    stop.set()
+
+
 def run(args: argparse.Namespace) -> int:
     if not (np.isfinite(args.rate) and 0 < args.rate <= 100):
         raise UserError(f"--rate {args.rate!r}: must be in (0, 100] Hz")
@@ -98,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         print(json.dumps({"event": "loaded", "vehicles": ids}), flush=True)
         offset = _offset(args)
+        if args.offset is None:  # started by gcs fly: its end closes our stdin
+            threading.Thread(target=_stop_on_eof, args=(stop,), daemon=True).start()
         refs = {s: shifted(plan[s], offset) for s in ids}
         worker = LocalWorker(refs, scenario.separation, scenario.world.obstacles)
         stats = run_worker(worker, bus, name, stop, args.rate, args.speedup, args.max_wall_s,

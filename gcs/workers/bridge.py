@@ -140,15 +140,18 @@ class Bridge:
 
     # ------------------------------------------------------------ states out
     def publish_states(self) -> None:
+        """Publish every vehicle's latest state; record all positions carried to one instant
+        (each snapshot moved to now at its velocity: raw latest samples mix instants)."""
+        now = self.link.clock.now_s()
         row = np.full((len(self.sysids), 3), math.nan)
         for k, sysid in enumerate(self.sysids):
             snap = self.link.telemetry.snapshot(sysid)
             if (snap is None or not snap.has_position or not math.isfinite(snap.t_s)
                     or not np.all(np.isfinite(snap.vel_ned_m_s))):
                 continue
-            row[k] = snap.pos_ned_m
+            row[k] = snap.pos_ned_m + snap.vel_ned_m_s * (now - snap.t_s)
             self.bus.publish_state(snap.to_vehicle_state())
-        self.record.t_s.append(self.link.clock.now_s())
+        self.record.t_s.append(now)
         self.record.pos_ned_m.append(row)
 
     async def _run(self) -> None:

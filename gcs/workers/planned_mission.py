@@ -45,6 +45,7 @@ from gcs.global_planning.multi.mission import MissionPlan, MissionStatus, plan_m
 from gcs.model.trajectory import Trajectory
 from gcs.runtime.legs import StraightLinePlanner
 from gcs.runtime.operator import Operator
+from gcs.runtime.waypoints import WaypointMission
 from gcs.workers.bridge import Bridge, Source
 from gcs.workers.obstacles import ObstaclePublisher
 from gcs.workers.plan_file import save_references, shifted, window
@@ -251,3 +252,22 @@ class PlannedMission:
                                                      "min_static_clearance_m",
                                                      "min_moving_clearance_m")}
 
+
+
+PLANNERS = ("planned", "straight")
+
+
+def make_mission(link: GroundLink, scenario: Scenario, sysids: list[int], operator: Operator,
+                 planner: str | None = None, workers: int = DEFAULT_WORKERS,
+                 rate_hz: float = DEFAULT_RATE_HZ) -> PlannedMission | WaypointMission:
+    """The runner ``gcs fly`` uses: the planned mission through the workers when the scenario
+    has formations (or ``planner == "planned"``), the straight-leg waypoint runner when it has
+    none or ``planner == "straight"``."""
+    if planner not in (None, *PLANNERS):
+        raise UserError(f"--planner {planner!r}: one of {', '.join(PLANNERS)}")
+    if not (isinstance(workers, int) and workers >= 1):
+        raise UserError(f"--workers {workers!r}: must be an integer ≥ 1")
+    chosen = planner or ("planned" if scenario.formations else "straight")
+    if chosen == "straight":
+        return WaypointMission(link, scenario, sysids, operator=operator)
+    return PlannedMission(link, scenario, sysids, operator, workers, rate_hz)
