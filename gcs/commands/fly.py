@@ -58,7 +58,8 @@ DISCOVERY_TIMEOUT_S = 20.0
 SETPOINT_RATE_HZ = 20.0  # wanted; a serial budget may lower it (never below 2 Hz)
 # Simulated vehicles per process by default. Batched vehicles share one clock step, so when
 # the machine is overloaded they all stall together and in-step legs keep their geometry;
-# one process each, they stalled apart (hello4 on a loaded 2-core box: min ratio 0.76 vs 1.09).
+# one process each, they stalled apart (hello4 on a loaded 2-core box, time-aligned from the
+# tlogs: smallest separation ratio 0.68 one per process vs 1.11 batched).
 DEFAULT_PER_PROCESS = 25
 FENCE_MARGIN_M = 0.5
 
