@@ -130,3 +130,24 @@ def test_ctrl_c_latch_holds_then_lands_then_ignores():
     latch = InterruptLatch()
     assert [latch.press() for _ in range(4)] == [Press.HOLD, Press.LAND, Press.IGNORED,
                                                  Press.IGNORED]
+
+
+@pytest.mark.integration
+def test_supervisor_reports_a_fleet_that_cannot_start_in_one_line_and_leaves_nothing():
+    import socket
+
+    from gcs.clock import SharedClock
+    from gcs.runtime.supervisor import FleetLaunch, SimStartError, SimSupervisor
+
+    blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    blocker.bind(("127.0.0.1", 30105))  # instance 105's bind port (30000 + i above 9)
+    sup = SimSupervisor(FleetLaunch(2, 104, np.array([[0.0, 0, 0], [0, 2, 0]]), 2),
+                        SharedClock())
+    try:
+        with pytest.raises(SimStartError, match=r"30105 .* already in use") as err:
+            sup.start(timeout_s=20)
+        assert "\n" not in str(err.value)
+        assert not sup.alive()  # stopped, nothing left running
+    finally:
+        sup.stop()
+        blocker.close()
