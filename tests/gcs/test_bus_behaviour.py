@@ -301,11 +301,15 @@ def test_a_bus_receives_its_own_publications_and_so_do_others(pair: Pair) -> Non
     mine: list[VehicleState] = []
     theirs: list[VehicleState] = []
     pair.pub.subscribe_states(mine.append)
-    pair.sub.subscribe_states(theirs.append)
-    pair.settle(pair.pub.keys.vehicle_state(8))
+    # sub has no subscription of its own yet: matching means it knows pub's
     assert pair.sub.wait_subscribed(pair.sub.keys.vehicle_state(8), WAIT_S)
-    pair.pub.publish_state(sample_state(8, 1))
+    pair.sub.subscribe_states(theirs.append)
+    for _ in range(100):  # pub's own subscription hides whether it knows sub's: probe
+        pair.pub.publish_state(sample_state(8, 1))
+        if pair.sub.wait_for(lambda: bool(theirs), 0.05):
+            break
     pair.sub.publish_state(sample_state(8, 2))  # a second publisher of the same key
-    assert pair.pub.wait_for(lambda: len(mine) == 2, WAIT_S)
-    assert pair.eventually(lambda: len(theirs) == 2)
+    assert pair.pub.wait_for(lambda: bool(mine) and mine[-1].t_s == 0.02, WAIT_S)
+    assert pair.eventually(lambda: bool(theirs) and theirs[-1].t_s == 0.02)
+    assert {s.t_s for s in mine} == {s.t_s for s in theirs} == {0.01, 0.02}
     assert pair.pub.latest_states()[8].t_s == pair.sub.latest_states()[8].t_s == 0.02

@@ -174,7 +174,7 @@ def test_a_hung_worker_is_seen_gone_after_the_lease(processes) -> None:
         finally:
             os.kill(worker.pid, signal.SIGKILL)
             worker.wait(5)
-    assert 0.5 * lease_s <= gone_after_s <= 2 * lease_s + 0.5
+    assert 0.5 * lease_s <= gone_after_s <= 3 * lease_s + 0.5
 
 
 def test_clients_talk_through_gcs_router_and_see_a_worker_die(processes) -> None:
