@@ -136,14 +136,16 @@ class StderrLines:
 
 
 def test_first_ctrl_c_holds_the_fleet_second_lands_it_on_separate_spots(tmp_path):
-    # This run also uses the shared scheme: all four vehicles on one ground-station port.
+    # This run also uses the shared scheme (all four vehicles on one ground-station port) and
+    # --own-origin (each vehicle's local frame starts at its spawn point; the ground station
+    # converts with offsets from HOME_POSITION).
     path = scenario_copy(tmp_path, 68, **{
         'scheme = "per_vehicle"   # instance i on udpin:127.0.0.1:14540+i':
         'scheme = "shared"\nshared_url = "udpin:127.0.0.1:24968"'})
     tlog = tmp_path / "ctrlc.tlog"
-    proc = subprocess.Popen([GCS, "fly", str(path), "--tlog", str(tlog), "--speedup", "2", "-v"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=tmp_path)
+    proc = subprocess.Popen([GCS, "fly", str(path), "--tlog", str(tlog), "--speedup", "2",
+                             "--own-origin", "-v"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     stderr = StderrLines(proc)
     try:
         stderr.wait_for(r"phase 1: formation", 40)
@@ -171,6 +173,9 @@ def test_first_ctrl_c_holds_the_fleet_second_lands_it_on_separate_spots(tmp_path
 
     sc = load_scenario(path)
     tracks, armed = read_tlog(tlog)
+    for k, s in enumerate(sc.fleet.sysids):  # own frames: they start at 0; fleet = own + spawn
+        np.testing.assert_allclose(tracks[s][0], 0.0, atol=0.1)
+        tracks[s] = tracks[s] + sc.fleet.spawn_ned_m[k]
     slots = sc.formation("arch").slots_ned_m
     final = np.array([tracks[s][-1] for s in sc.fleet.sysids])
     assert np.all(final[:, 2] > -0.15)  # all on the ground
