@@ -49,7 +49,7 @@ from gcs.runtime.waypoints import WaypointMission
 from gcs.workers.bridge import Bridge, Source
 from gcs.workers.obstacles import ObstaclePublisher
 from gcs.workers.plan_file import save_references, shifted, window
-from gcs.workers.processes import WorkerPool, split_ids
+from gcs.workers.processes import WorkerPool, WorkerStartError, split_ids
 from gcs.workers.report import flight_report
 
 if TYPE_CHECKING:
@@ -165,7 +165,13 @@ class PlannedMission:
         await self._takeoff(takeoff.height_m, {s: plan.trajectories[k].sample(tau0).pos_ned_m
                                                for k, s in enumerate(self.sysids)})
         self.result.phases.append(PlannedPhase("takeoff", None, time.monotonic() - start))
-        await starting  # the workers have loaded (WorkerStartError otherwise)
+        try:
+            await starting  # the workers have loaded
+            workers_up = True
+        except WorkerStartError as exc:  # airborne now: fly the verified plan without them
+            log.warning("%s; flying the global plan alone", exc)
+            self.report["worker_error"] = str(exc)
+            workers_up = False
         self.report["worker_pids"] = pool.pids
         # The mission clock.
         self.offset_s = clock.now_s() + LEAD_S - tau0
@@ -174,7 +180,12 @@ class PlannedMission:
         bridge.guide(refs)
         obstacles.offset_s = self.offset_s
         obstacles.start()
-        await asyncio.to_thread(pool.begin, self.offset_s)
+        if workers_up:
+            try:
+                await asyncio.to_thread(pool.begin, self.offset_s)
+            except WorkerStartError as exc:
+                log.warning("%s; the bridge falls back to the global plan", exc)
+                self.report["worker_error"] = str(exc)
         for leg in plan.legs:
             if leg.kind not in (PhaseKind.FORMATION.value, PhaseKind.WAYPOINTS.value):
                 continue

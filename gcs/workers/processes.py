@@ -41,6 +41,7 @@ def split_ids(sysids: list[int], count: int) -> list[list[int]]:
 class WorkerProcess:
     vehicles: list[int]
     proc: subprocess.Popen
+    stderr_path: Path
     stats: dict = field(default_factory=dict)
     pending: bytes = b""  # stdout read past the last expected line
 
@@ -69,10 +70,13 @@ class WorkerPool:
         """Start every worker; return once each has loaded (WorkerStartError otherwise)."""
         try:
             for vehicles in self.groups:
-                proc = subprocess.Popen(self.command(vehicles), stdin=subprocess.PIPE,
-                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                        start_new_session=True)
-                self.workers.append(WorkerProcess(vehicles, proc))
+                # stderr to a file: a pipe nobody drains would block a chatty worker
+                err = self.plan_path.with_name(f"worker-{vehicles[0]}.stderr")
+                with open(err, "wb") as err_file:
+                    proc = subprocess.Popen(self.command(vehicles), stdin=subprocess.PIPE,
+                                            stdout=subprocess.PIPE, stderr=err_file,
+                                            start_new_session=True)
+                self.workers.append(WorkerProcess(vehicles, proc, err))
             self._expect("loaded", timeout_s)
         except BaseException:
             self.stop()
@@ -92,9 +96,8 @@ class WorkerPool:
         deadline = time.monotonic() + timeout_s
         for w in self.workers:
             line, w.pending = _read_line(w.proc, deadline, w.pending)
-            if json.loads(line or b"{}").get("event") != event:
-                err = w.proc.stderr.read().decode(errors="replace").strip() if \
-                    w.proc.poll() is not None and w.proc.stderr else ""
+            if _event(line) != event:
+                err = w.stderr_path.read_text(errors="replace").strip()
                 last = err.splitlines()[-1] if err else f"no {event} line within {timeout_s} s"
                 raise WorkerStartError(f"gcs worker for vehicles {w.vehicles}: {last}")
 
@@ -112,7 +115,7 @@ class WorkerPool:
                 w.proc.send_signal(signal.SIGTERM)
         for w in self.workers:
             try:
-                out, _ = w.proc.communicate(timeout=grace_s)
+                out, _ = w.proc.communicate(timeout=grace_s)  # closes stdin: EOF
             except subprocess.TimeoutExpired:
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(w.proc.pid, signal.SIGKILL)  # the session we created for it
@@ -123,6 +126,15 @@ class WorkerPool:
                     if info.get("event") == "stopped":
                         w.stats = info
         return [w.stats for w in self.workers]
+
+
+def _event(line: bytes) -> str:
+    """The ``event`` of a JSON status line ("" for anything else)."""
+    try:
+        info = json.loads(line)
+    except ValueError:
+        return ""
+    return info.get("event", "") if isinstance(info, dict) else ""
 
 
 def _read_line(proc: subprocess.Popen, deadline: float, pending: bytes = b""
