@@ -1,6 +1,7 @@
 """``gcs monitor [URL ...]``: a live table of every vehicle heard on the given links.
 
-Columns: sysid, autopilot, mode, armed, landed state, position (fleet NED, m), message rate
+Columns: sysid, autopilot, mode, armed, landed state, position (m, the vehicle's own local NED
+frame as it reports it: the monitor converts no frames), message rate
 (Hz, all messages), last heard (s ago) and link state (ok / LOST). The table is redrawn in
 place with plain ANSI escapes (cursor home, clear to end); ``--plain`` appends each frame
 instead (for logs and pipes). The monitor only listens and sends the ground-station
