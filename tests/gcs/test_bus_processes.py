@@ -239,3 +239,17 @@ def test_bench_bus_delivers_every_state_on_both_transports(capsys) -> None:
         assert burst["received"] == burst["sent"] == 300
         assert 0 < paced["latency_us"]["p50"] <= paced["latency_us"]["p99"]
     assert doc["codec"]["wire"]["bytes"] == doc["setup"]["state_bytes"] == 81
+
+
+def test_a_program_that_forgets_close_still_exits(processes) -> None:
+    """Zenoh's default callback threads would keep the interpreter alive; ours do not."""
+    code = ("from gcs.bus import BusConfig\n"
+            "from gcs.bus.zenoh_bus import ZenohBus\n"
+            "bus = ZenohBus(BusConfig(fleet='p', open_delay_s=0.05))\n"
+            "bus.subscribe_states(print)\n"
+            "bus.subscribe_workers()\n"
+            "bus.declare_worker('forgetful')\n"
+            "print('{\"event\": \"ready\"}', flush=True)\n")
+    proc = start(processes, "-c", code)
+    assert read_event(proc) == {"event": "ready"}
+    assert proc.wait(timeout=WAIT_S) == 0
