@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-STALE_S = 0.5  # shared seconds: a worker trajectory planned longer ago is not used
+STALE_S = 1.0  # shared seconds: a worker trajectory planned longer ago is not used
 STATE_PERIOD_S = 0.05
 
 

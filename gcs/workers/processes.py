@@ -114,16 +114,23 @@ class WorkerPool:
             if w.proc.poll() is None:
                 w.proc.send_signal(signal.SIGTERM)
         for w in self.workers:
+            if w.proc.stdin is not None and not w.proc.stdin.closed:
+                with contextlib.suppress(OSError):  # EOF for the worker, too
+                    w.proc.stdin.close()
             try:
-                out, _ = w.proc.communicate(timeout=grace_s)  # closes stdin: EOF
+                w.proc.wait(grace_s)
             except subprocess.TimeoutExpired:
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(w.proc.pid, signal.SIGKILL)  # the session we created for it
-                out, _ = w.proc.communicate(timeout=5.0)
-            for line in (w.pending + (out or b"")).splitlines():
+                w.proc.wait(5.0)
+            out = b""
+            if w.proc.stdout is not None and not w.proc.stdout.closed:
+                out = w.proc.stdout.read()  # it has exited: this reaches EOF
+                w.proc.stdout.close()
+            for line in (w.pending + out).splitlines():
                 with contextlib.suppress(ValueError):
                     info = json.loads(line)
-                    if info.get("event") == "stopped":
+                    if isinstance(info, dict) and info.get("event") == "stopped":
                         w.stats = info
         return [w.stats for w in self.workers]
 
