@@ -3,9 +3,13 @@
 Scenario: K vehicles on 1.6 m formation slots (a cube-ish grid) translating north at 1 m/s
 through three spheres crossing their path at 1 m/s (moving planes), neighbours predicted from
 the trajectories they published on the previous tick; closed loop on the linear model at
-20 Hz. Every vehicle step is timed (wall: perf_counter, CPU: thread_time), giving p50 / p99 /
-max per vehicle and, per tick, the sum over vehicles against the 20 Hz and 50 Hz deadlines on
-one core, for K = ``--vehicles`` and K = 100.
+20 Hz. Planning runs as a worker does it (``fleet.FleetStep``): per tick, the neighbour table
+and every vehicle's planes are built in one vectorised pass (shared), then each vehicle's
+APF + OSQP solve runs. A vehicle's step time is its own part plus 1/K of the tick's shared
+part (wall: perf_counter, CPU: thread_time), giving p50 / p99 / max per vehicle and, per
+tick, the sum over vehicles against the 20 Hz and 50 Hz deadlines on one core, for
+K = ``--vehicles`` and K = 100. A shorter run with ``LocalPlanner.step`` per vehicle (no
+batching) is reported alongside (``single_*``).
 
 Peers, in the same run, on QPs recorded from that run (the exact planes the OSQP path used):
 the same MPC written the straightforward way in cvxpy and rebuilt every step (as the seed
@@ -27,6 +31,7 @@ import numpy as np
 
 from gcs.errors import UserError
 from gcs.local_planning.blend import LocalPlanner
+from gcs.local_planning.fleet import FleetStep
 from gcs.local_planning.model import DoubleIntegrator, stage_weights, terminal_weight
 from gcs.local_planning.mpc import MpcProblem, MpcSolver, QpRecord
 from gcs.local_planning.params import MpcParams
@@ -51,6 +56,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="simulated seconds of the K-vehicle run (default 8)")
     parser.add_argument("--seconds-100", type=float, default=3.0,
                         help="simulated seconds of the 100-vehicle run (default 3)")
+    parser.add_argument("--seconds-single", type=float, default=3.0,
+                        help="simulated seconds of the unbatched K-vehicle run (default 3)")
     parser.add_argument("--peer-problems", type=int, default=30,
                         help="recorded QPs replayed through the cvxpy peers (default 30)")
 
@@ -202,8 +209,10 @@ def _reference(slot: np.ndarray, duration_s: float) -> Trajectory:
     return Trajectory(t, pos, np.tile([1.0, 0.0, 0.0], (len(t), 1)), np.zeros_like(pos))
 
 
-def _run(count: int, seconds: float, record: int) -> dict:
-    """Closed loop of ``count`` planners; per-step times and (optionally) recorded QPs."""
+def _run(count: int, seconds: float, record: int, batched: bool = True) -> dict:
+    """Closed loop of ``count`` planners; per-step times and (optionally) recorded QPs.
+    ``batched``: plan through fleet.FleetStep (shared build + per-vehicle part), else
+    ``LocalPlanner.step`` per vehicle."""
     slots = _slots(count)
     moving = _obstacles(slots)
     refs = [_reference(s, seconds) for s in slots]
@@ -226,11 +235,13 @@ def _run(count: int, seconds: float, record: int) -> dict:
         table = NeighbourTable.build(
             [NeighbourObservation(i, x[i, :3], x[i, 3:], published[i]) for i in range(count)],
             t, planners[0].mpc_params.dt_s, planners[0].mpc_params.horizon_steps)
+        fleet = FleetStep(planners, t, x[:, :3], x[:, 3:], refs, obs, table) if batched else None
         shared_w, shared_c = (time.perf_counter() - w0) / count, (time.thread_time() - c0) / count
         this_tick = this_tick_cpu = 0.0
         for i, planner in enumerate(planners):
             c0, w0 = time.thread_time(), time.perf_counter()
-            plan = planner.step(t, x[i, :3], x[i, 3:], refs[i], obs, table)
+            plan = (fleet.plan(i) if fleet is not None
+                    else planner.step(t, x[i, :3], x[i, 3:], refs[i], obs, table))
             w = time.perf_counter() - w0 + shared_w
             wall.append(w)
             cpu.append(time.thread_time() - c0 + shared_c)
@@ -320,17 +331,21 @@ def _time_peers(recorded: list, params: MpcParams) -> dict:
 def run(args: argparse.Namespace) -> int:
     if not 2 <= args.vehicles <= 400:
         raise UserError(f"--vehicles must be in [2, 400], got {args.vehicles}")
-    if not (0 < args.seconds <= 60 and 0 < args.seconds_100 <= 60):
-        raise UserError("--seconds and --seconds-100 must be in (0, 60]")
+    if not all(0 < v <= 60 for v in (args.seconds, args.seconds_100, args.seconds_single)):
+        raise UserError("--seconds, --seconds-100 and --seconds-single must be in (0, 60], got "
+                        f"{args.seconds}, {args.seconds_100}, {args.seconds_single}")
     t_start, c_start = time.perf_counter(), time.process_time()
     params = MpcParams()
     main = _run(args.vehicles, args.seconds, args.peer_problems)
     hundred = _run(100, args.seconds_100, 0)
+    single = _run(args.vehicles, args.seconds_single, 0, batched=False)
     peers = _time_peers(main["recorded"], params)
     step = _stats_ms(main["wall"])
     report = {
         "bench": "mpc",
         "command": f"gcs bench mpc --vehicles {args.vehicles} --json",
+        "mode": "batched (fleet.FleetStep): own part + 1/K of the tick's shared build",
+        "load_average_1_5_15": list(os.getloadavg()),
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
         "params": {"horizon_steps": params.horizon_steps, "dt_s": params.dt_s,
                    "max_planes_per_step": params.max_planes_per_step,
@@ -348,9 +363,14 @@ def run(args: argparse.Namespace) -> int:
         "step_wall_ms_100": _stats_ms(hundred["wall"]),
         "step_cpu_ms_100": _stats_ms(hundred["cpu"]),
         "statuses_100": hundred["statuses"],
+        "single_step_wall_ms": _stats_ms(single["wall"]),
+        "single_step_cpu_ms": _stats_ms(single["cpu"]),
+        "single_statuses": single["statuses"],
         "peers": peers,
         "speedup_vs_cvxpy_rebuilt_p50": peers["cvxpy_rebuilt_ms"]["p50"] / step["p50"],
         "speedup_vs_cvxpy_dpp_p50": peers["cvxpy_dpp_ms"]["p50"] / step["p50"],
+        "speedup_batched_vs_single_cpu_p50": (float(np.median(single["cpu"]))
+                                              / float(np.median(main["cpu"]))),
         "bench_wall_s": time.perf_counter() - t_start,
         "bench_cpu_s": time.process_time() - c_start,
     }

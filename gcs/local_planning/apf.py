@@ -54,6 +54,20 @@ def attraction(v_dir: np.ndarray, intensity: float, form: ApfForm,
     return intensity * direction * (dis**2)[:, None]
 
 
+def attraction_one(v_dir: list[float], intensity: float, form: ApfForm,
+                   dis_offset_m: float = 0.0) -> np.ndarray:
+    """:func:`attraction` for one V_dir given as three Python floats (no numpy temporaries)."""
+    x, y, z = v_dir
+    length = math.sqrt(x * x + y * y + z * z)
+    if length <= 0.0:
+        return np.zeros(3)
+    dis = max(length - dis_offset_m, 0.0)
+    gain = intensity * dis * dis / length  # unit = v / length
+    if form is ApfForm.PAPER:
+        gain *= dis
+    return np.array([x * gain, y * gain, z * gain])
+
+
 @dataclass(frozen=True)
 class FieldTerms:
     """The field's parts at one position (m/s², NED) and their sum."""
@@ -143,8 +157,8 @@ class PotentialField:
                     + self.moving_term(pos, observed))
         nb = np.asarray(neighbour_pos_ned_m, float).reshape(-1, 3)
         vehicle = cohesion = zero
-        to_goal = np.asarray(goal_ned_m, float) - pos
-        offset_from_slot = math.sqrt(float(to_goal @ to_goal))
+        to_goal = (np.asarray(goal_ned_m, float) - pos).tolist()
+        offset_from_slot = math.sqrt(sum(c * c for c in to_goal))
         if len(nb):
             away = pos - nb
             dist = np.sqrt(np.einsum("mi,mi->m", away, away))
@@ -156,7 +170,8 @@ class PotentialField:
                            / (p.cohesion_fade_full_m - p.cohesion_fade_start_m), 0.0), 1.0)
             if fade > 0.0:
                 nearest = int(np.argmin(dist))
-                cohesion = fade * attraction(-away[nearest], p.cohesion_intensity, p.form,
-                                             dis_offset_m=p.cohesion_min_m)[0]
-        goal = attraction(to_goal, p.goal_intensity, p.form)[0] if offset_from_slot else zero
+                cohesion = fade * attraction_one((-away[nearest]).tolist(),
+                                                 p.cohesion_intensity, p.form,
+                                                 dis_offset_m=p.cohesion_min_m)
+        goal = attraction_one(to_goal, p.goal_intensity, p.form) if offset_from_slot else zero
         return FieldTerms(obstacle, vehicle, cohesion, goal)

@@ -46,16 +46,15 @@ from gcs.model.trajectory import Trajectory
 
 def clip_bias(mpc: MpcParams, apf: ApfParams, acc_ned_m_s2: np.ndarray) -> np.ndarray:
     """The APF acceleration clipped to its share of the MPC's input bounds (NaN → 0)."""
-    a = np.array(acc_ned_m_s2, float)
-    a[~np.isfinite(a)] = 0.0
+    x, y, z = (v if math.isfinite(v) else 0.0
+               for v in np.asarray(acc_ned_m_s2, float).reshape(3).tolist())
     limit_xy = apf.max_bias_fraction_xy * mpc.acc_xy_max_m_s2 * OCTAGON
-    norm_xy = math.hypot(a[0], a[1])
-    out = a.copy()
+    norm_xy = math.hypot(x, y)
     if norm_xy > limit_xy:
-        out[:2] *= limit_xy / norm_xy
-    out[2] = min(max(a[2], -apf.max_bias_fraction_z * mpc.acc_up_max_m_s2),
-                 apf.max_bias_fraction_z * mpc.acc_down_max_m_s2)
-    return out
+        x, y = x * (limit_xy / norm_xy), y * (limit_xy / norm_xy)
+    z = min(max(z, -apf.max_bias_fraction_z * mpc.acc_up_max_m_s2),
+            apf.max_bias_fraction_z * mpc.acc_down_max_m_s2)
+    return np.array([x, y, z])
 
 
 def finite_obstacle(o: ObstacleObservation) -> bool:

@@ -120,9 +120,19 @@ def predicted_positions(planners: Sequence[LocalPlanner], times: np.ndarray,
     return out
 
 
-def _obstacle_arrays(lists: list[list[ObstacleObservation]]):
-    """Padded (V, M) obstacle data and a pad mask (True = no obstacle in that entry)."""
+def _obstacle_arrays(lists: list[list[ObstacleObservation]], shared: int):
+    """Padded (V, M) obstacle data and a pad mask (True = no obstacle in that entry); when
+    every list is just the ``shared`` first entries, one (M,) set broadcast to all."""
     v, m = len(lists), max(len(x) for x in lists)
+    if m == shared:
+        obs = lists[0]
+        pos = np.array([o.pos_ned_m for o in obs], float)
+        vel = np.array([o.vel_ned_m_s for o in obs], float)
+        radius = np.array([o.radius_m for o in obs], float)
+        height = np.array([np.nan if o.height_m is None else o.height_m for o in obs], float)
+        return (np.broadcast_to(pos, (v, m, 3)), np.broadcast_to(vel, (v, m, 3)),
+                np.broadcast_to(radius, (v, m)), np.broadcast_to(height, (v, m)),
+                np.zeros((v, m), bool))
     pos, vel = np.zeros((v, m, 3)), np.zeros((v, m, 3))
     radius, height = np.ones((v, m)), np.full((v, m), np.nan)
     pad = np.ones((v, m), bool)
@@ -160,6 +170,7 @@ class FleetStep:
         times = t_s + p.dt_s * np.arange(p.horizon_steps + 1)
         self.ref_pos, self.ref_vel = sample_references(references, times)
         shared = [o for o in obstacles if finite_obstacle(o)]
+        self._shared_obstacles = len(shared)
         self.obstacles = [shared + [o for o in (own_obstacles[v] if own_obstacles else ())
                                     if finite_obstacle(o)] for v in range(count)]
         table = (neighbours if isinstance(neighbours, NeighbourTable) else
@@ -181,11 +192,11 @@ class FleetStep:
         t_rel = p.dt_s * np.arange(1, steps + 1)
         parts = []
         if max(len(x) for x in self.obstacles):
-            pos, vel, radius, height, pad = _obstacle_arrays(self.obstacles)
+            pos, vel, radius, height, pad = _obstacle_arrays(self.obstacles, self._shared_obstacles)
             centre = pos[:, :, None, :] + vel[:, :, None, :] * t_rel[None, None, :, None]
             clearance = spec.vehicle_radius_m + p.obstacle_margin_m
             n, b = obstacle_planes(p_veh[:, None], centre, radius, height, clearance)
-            dist = np.einsum("vmki,vki->vmk", n, p_veh) - b + clearance
+            dist = (n * p_veh[:, None]).sum(axis=-1) - b + clearance
             dist[pad] = np.inf
             clear = np.broadcast_to((radius + clearance)[..., None], b.shape)
             keys = np.broadcast_to(np.arange(radius.shape[1], dtype=np.int64), radius.shape)
@@ -220,7 +231,7 @@ class FleetStep:
         p_max = p.max_planes_per_step
         previous = np.array([np.full(p_max, NO_KEY, dtype=np.int64) if pl.plane_keys is None
                              else pl.plane_keys for pl in self.planners])
-        margin = (np.einsum("vmki,vki->vmk", normals, p_veh) - offsets).min(axis=2)
+        margin = ((normals * p_veh[:, None]).sum(axis=-1) - offsets).min(axis=2)
         margin = margin - INCUMBENT_BONUS_M * (keys[:, :, None] == previous[:, None, :]).any(2)
         score = np.where(dist.min(axis=2) <= p.plane_range_m, margin, np.inf)
         chosen = np.argsort(score, axis=1, kind="stable")[:, :p_max]

@@ -150,6 +150,7 @@ class MpcSolver:
         self._times = params.dt_s * np.arange(self.layout.steps + 1)
         self._lever = params.dt_s**2 * (np.arange(1, self.layout.steps + 1) - 0.5)
         self._shift_index: dict[int, np.ndarray] = {}
+        self._lever_slots = np.repeat(self._lever[:, None], self.layout.planes, axis=1)
 
     @property
     def last_plan(self) -> Trajectory | None:
@@ -251,7 +252,7 @@ class MpcSolver:
             return self._apply_first(xs, acc, a0), 1.0
         margin = (np.einsum("kpi,ki->kp", self._normals, xs[1:, POS]) - offsets)[active]
         normals = self._normals[active]
-        lever = np.broadcast_to(self._lever[:, None], active.shape)[active]
+        lever = self._lever_slots[active]
         own = float(margin.min())
         for beta in (1.0, 0.5):
             a0 = clip_vector(self.params, [a + beta * b for a, b in zip(first, bias, strict=True)])

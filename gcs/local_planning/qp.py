@@ -191,10 +191,12 @@ class LinearCost:
         self.g = np.zeros(layout.n_var)
         self.g[layout.s0:] = SLACK_COST_SCALED
         self._gx = self.g[layout.x0:layout.u0].reshape(layout.steps + 1, NX)
+        self._minus_2q = -2.0 * mats.q
+        self._minus_2q_terminal = -2.0 * mats.q_terminal
 
     def update(self, ref_state: np.ndarray) -> np.ndarray:
-        np.matmul(ref_state, -2.0 * self.mats.q, out=self._gx)  # Q symmetric
-        self._gx[-1] = -2.0 * self.mats.q_terminal @ ref_state[-1]
+        np.matmul(ref_state, self._minus_2q, out=self._gx)  # Q symmetric
+        np.matmul(self._minus_2q_terminal, ref_state[-1], out=self._gx[-1])
         return self.g
 
 
@@ -258,11 +260,13 @@ _XY_ROWS_T = np.ascontiguousarray(BOUND_ROWS[[0, 1, 3, 4], :2].T)  # the octagon
 def clip_acceleration(params: MpcParams, acc: np.ndarray) -> np.ndarray:
     """Scale (…, 3) accelerations radially into the octagon and clip z: exactly inside bounds."""
     a = np.array(acc, float)
+    flat = a.reshape(-1, 3)  # a view of the fresh copy
     limit = params.acc_xy_max_m_s2 * OCTAGON
-    worst = np.abs(a[..., :2] @ _XY_ROWS_T).max(axis=-1)
-    scale = np.minimum(1.0, limit / np.maximum(worst, 1e-300))
-    a[..., :2] *= scale[..., None]
-    np.clip(a[..., 2], -params.acc_up_max_m_s2, params.acc_down_max_m_s2, out=a[..., 2])
+    worst = np.abs(flat[:, :2] @ _XY_ROWS_T).max(axis=-1)
+    over = worst > limit
+    if over.any():  # only the rows outside the octagon are scaled (scale = 1 elsewhere)
+        flat[over, :2] *= (limit / worst[over])[:, None]
+    np.clip(flat[:, 2], -params.acc_up_max_m_s2, params.acc_down_max_m_s2, out=flat[:, 2])
     return a
 
 
