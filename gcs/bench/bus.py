@@ -8,7 +8,10 @@ pacing, same stamps:
 
 - ``zenoh``: :class:`~gcs.bus.zenoh_bus.ZenohBus` peer ↔ peer over ``tcp/127.0.0.1``; the
   receive side is the bus itself (decode, key check, latest-value cache, callback);
-- ``zenoh-raw``: the same publisher; the receiver is a bare ``zenoh`` session whose callback
+- ``zenoh-batched``: the same bus, but the publisher sends each tick's 100 states as one
+  :meth:`~gcs.bus.base.SwarmBus.publish_states` batch (one Zenoh sample per tick); the
+  receiver still sees (and caches) single states;
+- ``zenoh-raw``: the per-state publisher; the receiver is a bare ``zenoh`` session whose callback
   only decodes — the difference to ``zenoh`` is what our bus layer costs;
 - ``udp``: one ``sendto`` per state on a bare UDP socket; the receiver thread decodes with
   the same :func:`gcs.bus.wire.decode`. That is the floor a bus on this machine could reach.
@@ -18,8 +21,8 @@ p99 / max over every state of the paced phase (this includes the wait behind the
 earlier states in a Python receiver), and of the first state of each tick alone (the
 transport's own latency, nothing queued before it); receiver CPU per state (process CPU time of
 this process over the phase / states received); then a burst of ``--burst`` states sent as
-fast as possible: states/s received and the fraction delivered. Ratios are zenoh / udp and
-zenoh / zenoh-raw.
+fast as possible (in ticks of ``--vehicles`` states): states/s received and the fraction
+delivered. Ratios: zenoh / udp, zenoh / zenoh-raw, zenoh-batched / udp.
 Also the wire codec (encode + decode of one state) against ``pickle`` of the same object.
 """
 
@@ -43,7 +46,8 @@ from gcs.clock import SharedClock
 from gcs.model.vehicle import LandedState, VehicleState
 
 FLEET = "bench"
-TRANSPORTS = ("zenoh", "zenoh-raw", "udp")
+TRANSPORTS = ("zenoh", "zenoh-batched", "zenoh-raw", "udp")
+SOURCE = "bench"
 _WAIT_S = 10.0
 
 
@@ -72,18 +76,28 @@ class _Sender:
 
             self.bus = ZenohBus(BusConfig(fleet=FLEET, connect=(f"tcp/127.0.0.1:{port}",),
                                           open_delay_s=0.05))
-            for v in range(vehicles):
-                if not self.bus.wait_subscribed(self.bus.keys.vehicle_state(v), _WAIT_S):
-                    raise RuntimeError(f"no subscriber for vehicle {v} after {_WAIT_S} s")
+            keys = ([self.bus.keys.state_batch(SOURCE)] if transport == "zenoh-batched" else
+                    [self.bus.keys.vehicle_state(v) for v in range(vehicles)])
+            for key in keys:
+                if not self.bus.wait_subscribed(key, _WAIT_S):
+                    raise RuntimeError(f"no subscriber for {key} after {_WAIT_S} s")
         else:
             self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self.address = ("127.0.0.1", port)
 
-    def send(self, state: VehicleState) -> None:
-        if self.transport == "udp":
-            self.sock.sendto(wire.encode_state(state), self.address)
+    def send(self, vehicles: list[int], k: int, clock: SharedClock) -> int:
+        """Send the k-th state of each of ``vehicles``, each stamped just before it goes
+        (a batch: just before the batch goes); returns how many states were sent."""
+        if self.transport == "zenoh-batched":
+            now = clock.now_s()
+            self.bus.publish_states([_state(v, k, now) for v in vehicles], source=SOURCE)
+        elif self.transport == "udp":
+            for v in vehicles:
+                self.sock.sendto(wire.encode_state(_state(v, k, clock.now_s())), self.address)
         else:
-            self.bus.publish_state(state)
+            for v in vehicles:
+                self.bus.publish_state(_state(v, k, clock.now_s()))
+        return len(vehicles)
 
     def close(self) -> None:
         if self.transport != "udp":
@@ -109,14 +123,13 @@ def _publisher(transport: str, port: int, epoch_s: float, vehicles: int, rate_hz
                 time.sleep(pause)
             else:
                 late += 1
-            for v in range(vehicles):
-                sender.send(_state(v, tick, clock.now_s()))
-                sent += 1
+            sent += sender.send(list(range(vehicles)), tick, clock)
         conn.send({"sent": sent, "late_ticks": late})
         assert conn.recv() == "burst"
-        for k in range(burst):
-            sender.send(_state(k % vehicles, k, clock.now_s()))
-        conn.send({"sent": burst})
+        burst_sent = 0
+        for k in range(max(burst // vehicles, 1)):
+            burst_sent += sender.send(list(range(vehicles)), k, clock)
+        conn.send({"sent": burst_sent})
         assert conn.recv() == "stop"
     finally:
         sender.close()
@@ -147,7 +160,7 @@ class _Receiver:
     def __init__(self, transport: str, port: int, inbox: _Inbox) -> None:
         self.transport = transport
         self._stop = threading.Event()
-        if transport == "zenoh":
+        if transport in ("zenoh", "zenoh-batched"):
             from gcs.bus.zenoh_bus import ZenohBus
 
             self.bus = ZenohBus(BusConfig(fleet=FLEET, listen=(f"tcp/127.0.0.1:{port}",),
@@ -183,7 +196,7 @@ class _Receiver:
             inbox.take(wire.decode(data, expect=wire.Kind.VEHICLE_STATE))
 
     def close(self) -> None:
-        if self.transport == "zenoh":
+        if self.transport in ("zenoh", "zenoh-batched"):
             self.bus.close()
         elif self.transport == "zenoh-raw":
             self.session.close()
@@ -281,7 +294,8 @@ def _codec(repeats: int = 20000) -> dict:
 def run(args: argparse.Namespace) -> int:
     results = {t: _run_transport(t, args, args.port + k) for k, t in enumerate(TRANSPORTS)}
     z, u = results["zenoh"], results["udp"]
-    ratios = {"over_udp": _ratios(z, u), "over_zenoh_raw": _ratios(z, results["zenoh-raw"])}
+    ratios = {"over_udp": _ratios(z, u), "over_zenoh_raw": _ratios(z, results["zenoh-raw"]),
+              "batched_over_udp": _ratios(results["zenoh-batched"], u)}
     print(json.dumps({
         "bench": "bus", "python": platform.python_version(), "machine": platform.machine(),
         "setup": {"vehicles": args.vehicles, "rate_hz": args.rate_hz, "seconds": args.seconds,

@@ -16,10 +16,10 @@ from gcs.bus.base import (
 from gcs.bus.config import BusConfig, BusConfigError, BusMode
 from gcs.bus.keys import InvalidKeyError, SwarmKeys, Topic
 from gcs.bus.memory_bus import MemoryBus, MemoryNetwork
-from gcs.bus.wire import VehicleTrajectory, WireError
+from gcs.bus.wire import StateBatch, VehicleTrajectory, WireError
 
 __all__ = [
     "BusClosedError", "BusConfig", "BusConfigError", "BusError", "BusMode", "BusStats",
-    "InvalidKeyError", "MemoryBus", "MemoryNetwork", "NotSubscribedError", "Subscription",
-    "SwarmBus", "SwarmKeys", "Topic", "VehicleTrajectory", "WireError",
+    "InvalidKeyError", "MemoryBus", "MemoryNetwork", "NotSubscribedError", "StateBatch",
+    "Subscription", "SwarmBus", "SwarmKeys", "Topic", "VehicleTrajectory", "WireError",
 ]

@@ -1,27 +1,14 @@
-"""The swarm bus: what planning workers, the link and monitors share, whatever carries it.
+"""The swarm bus API, :class:`SwarmBus`: what planning workers, the link and monitors share.
 
-:class:`SwarmBus` holds all behaviour — encoding, key/payload checks, latest-value caches,
-liveliness bookkeeping, callback isolation — on top of five transport primitives that
-:class:`~gcs.bus.memory_bus.MemoryBus` and :class:`~gcs.bus.zenoh_bus.ZenohBus` implement.
-
-Semantics (both implementations):
-
-- Publications go to every subscription of the fleet whose key matches, the publisher's own
-  bus included. Every payload is encoded with :mod:`gcs.bus.wire`, so receivers get copies
-  and a value the wire refuses (NaN, bad shape) fails at ``publish_*`` with ``WireError``.
-- A received sample that does not decode, or whose key names another vehicle/obstacle than
-  its payload, is *rejected*: counted in :meth:`stats`, logged, never raised into the
-  transport's thread. An exception raised by a user callback is counted and logged likewise.
-- Latest-value caches keep, per vehicle / obstacle, the newest sample by its time stamp
-  (states and obstacles by ``t_s``, trajectories by their start time); an older sample that
-  arrives late is still given to callbacks but does not replace the cached one (``stale``).
-  A cache fills while a ``subscribe_*`` of its topic is open on this bus and keeps its
-  values after that closes; ``latest_*`` before any such subscription is an error.
+All behaviour — encoding, key/payload checks, latest-value caches (newest per key by its own
+time stamp), liveliness bookkeeping, isolation of bad samples and raising callbacks — lives
+here, on six transport primitives that :class:`~gcs.bus.memory_bus.MemoryBus` and
+:class:`~gcs.bus.zenoh_bus.ZenohBus` implement; both have the semantics of docs/bus.md.
 
 Threading: callbacks run on the transport's receive thread (Zenoh: its network thread; memory
-bus: the publishing thread). Keep them short — store, signal, return — and do planning work
-on your own thread, reading :meth:`latest_states` and friends, which are thread-safe (one
-lock, held only to copy). :meth:`wait_for` blocks until a predicate over the caches holds.
+bus: the publishing thread). Keep them short — store, signal, return — and plan on your own
+thread from :meth:`SwarmBus.latest_states` and friends, which are thread-safe (one lock, held
+only to copy); :meth:`SwarmBus.wait_for` blocks until a predicate over the caches holds.
 """
 
 from __future__ import annotations
@@ -31,7 +18,7 @@ import logging
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, Self
 
 from gcs.bus import wire
@@ -44,7 +31,7 @@ from gcs.bus.subscription import (
     NotSubscribedError,
     Subscription,
 )
-from gcs.bus.wire import Kind, VehicleTrajectory, WireError
+from gcs.bus.wire import Kind, StateBatch, VehicleTrajectory, WireError
 from gcs.model.obstacle import ObstacleState
 from gcs.model.trajectory import Trajectory
 from gcs.model.vehicle import VehicleState
@@ -57,7 +44,7 @@ SampleHandler = Callable[[str, bytes], None]  # (key, payload)
 LivelinessHandler = Callable[[str, bool], None]  # (key, alive)
 
 _KIND = {Topic.VEHICLE_STATE: Kind.VEHICLE_STATE, Topic.TRAJECTORY: Kind.TRAJECTORY,
-         Topic.REFERENCE: Kind.TRAJECTORY,
+         Topic.REFERENCE: Kind.TRAJECTORY, Topic.STATE_BATCH: Kind.STATE_BATCH,
          Topic.OBSTACLE_STATE: Kind.OBSTACLE_STATE}
 _SUBSCRIBE_CALL = {Topic.VEHICLE_STATE: "subscribe_states",
                    Topic.TRAJECTORY: "subscribe_trajectories",
@@ -66,23 +53,14 @@ _SUBSCRIBE_CALL = {Topic.VEHICLE_STATE: "subscribe_states",
 _LOGGED_REJECTS = 20  # log the first rejects in full, then only count them
 
 
-def _ident_of(message: wire.Message) -> int | str:
-    return message.name if isinstance(message, ObstacleState) else message.vehicle_id
-
-
-def _time_of(message: wire.Message) -> float:
-    if isinstance(message, VehicleTrajectory):
-        return message.trajectory.t_start_s
-    return message.t_s
-
-
 class SwarmBus(ABC):
     """Publish/subscribe of swarm state for one fleet, plus worker liveliness."""
 
     def __init__(self, fleet: str) -> None:
         self.keys = SwarmKeys(fleet)
         self._cond = threading.Condition(threading.RLock())
-        self._caches: dict[Topic, dict[int | str, wire.Message]] = {t: {} for t in _KIND}
+        self._caches: dict[Topic, dict[int | str, wire.Message]] = {
+            t: {} for t in _KIND if t is not Topic.STATE_BATCH}  # batches fill VEHICLE_STATE
         self._subscribed: dict[Topic, int] = dict.fromkeys(Topic, 0)
         self._workers: set[str] = set()
         self._own_workers: set[str] = set()
@@ -129,6 +107,13 @@ class SwarmBus(ABC):
         self._publish(self.keys.vehicle_state(state.vehicle_id), wire.encode_state(state),
                       Topic.VEHICLE_STATE)
 
+    def publish_states(self, states: Sequence[VehicleState], source: str = "link") -> None:
+        """Publish several vehicles' states as one sample on
+        ``swarm/<fleet>/vehicles/<source>/states`` (one Zenoh sample per tick instead of one
+        per vehicle: much cheaper fan-in). Subscribers see them as individual states."""
+        self._publish(self.keys.state_batch(source), wire.encode_states(source, states),
+                      Topic.STATE_BATCH)
+
     def publish_trajectory(self, vehicle_id: int, trajectory: Trajectory) -> None:
         """Publish the trajectory planned for ``vehicle_id``."""
         self._publish(self.keys.trajectory(vehicle_id),
@@ -156,9 +141,11 @@ class SwarmBus(ABC):
     def subscribe_states(self, callback: Callable[[VehicleState], Any] | None = None, *,
                          vehicle_id: int | None = None) -> Subscription:
         """Receive vehicle states (all, or one vehicle's) into :meth:`latest_states` and, if
-        given, ``callback(state)`` on the transport's thread."""
+        given, ``callback(state)`` on the transport's thread — published one by one or in
+        batches (:meth:`publish_states`)."""
         ident = None if vehicle_id is None else self.keys.vehicle_state(vehicle_id)
-        return self._subscribe_topic(Topic.VEHICLE_STATE, ident, callback)
+        return self._subscribe_topic(Topic.VEHICLE_STATE, ident, callback, batches=True,
+                                     only=vehicle_id)
 
     def subscribe_trajectories(
             self, callback: Callable[[VehicleTrajectory], Any] | None = None, *,
@@ -181,47 +168,66 @@ class SwarmBus(ABC):
         return self._subscribe_topic(Topic.OBSTACLE_STATE, ident, callback)
 
     def _subscribe_topic(self, topic: Topic, key: str | None,
-                         callback: Callable[[Any], Any] | None) -> Subscription:
+                         callback: Callable[[Any], Any] | None, *, batches: bool = False,
+                         only: int | None = None) -> Subscription:
         self._check_open()
-        expression = key if key is not None else self.keys.all_of(topic)
+        sources = [(topic, key if key is not None else self.keys.all_of(topic))]
+        if batches:
+            sources.append((Topic.STATE_BATCH, self.keys.all_of(Topic.STATE_BATCH)))
         with self._cond:
             self._subscribed[topic] += 1
+        closers: list[Closer] = []
         try:
-            closer = self._subscribe(
-                expression, lambda k, p: self._on_sample(topic, k, p, callback))
+            for source_topic, expression in sources:
+                closers.append(self._subscribe(
+                    expression, lambda k, p, t=source_topic: self._on_sample(
+                        t, k, p, callback, only)))
         except BaseException:
+            for closer in closers:
+                closer()
             with self._cond:
                 self._subscribed[topic] -= 1
             raise
-        return self._track(closer)
+        def close_all() -> None:
+            for closer in closers:
+                closer()
+
+        return self._track(close_all)
 
     def _on_sample(self, topic: Topic, key: str, payload: bytes,
-                   callback: Callable[[Any], Any] | None) -> None:
+                   callback: Callable[[Any], Any] | None, only: int | None) -> None:
         """Runs on the transport's thread: must never raise."""
         try:
             parsed = self.keys.parse(key)
             if parsed.topic is not topic:
                 raise InvalidKeyError(f"{key} is not a {topic.value} key")
             message = wire.decode(payload, expect=_KIND[topic])
-            ident = _ident_of(message)
+            ident = wire.ident_of(message)
             expected = parsed.name if parsed.vehicle_id is None else parsed.vehicle_id
             if ident != expected:
                 raise WireError(f"the payload is for {ident!r}, not {expected!r}")
         except (WireError, InvalidKeyError) as exc:
             self._count_reject(key, exc)
             return
+        if isinstance(message, StateBatch):
+            topic = Topic.VEHICLE_STATE
+            messages = [s for s in message.states if only is None or s.vehicle_id == only]
+        else:
+            messages = [message]
         with self._cond:
             cache = self._caches[topic]
-            held = cache.get(ident)
-            fresh = held is None or _time_of(message) >= _time_of(held)
-            if fresh:
-                cache[ident] = message
-            self._counts["received"] += 1
-            if not fresh:
-                self._counts["stale"] += 1
+            for m in messages:
+                ident = wire.ident_of(m)
+                held = cache.get(ident)
+                if held is None or wire.time_of(m) >= wire.time_of(held):
+                    cache[ident] = m
+                else:
+                    self._counts["stale"] += 1
+            self._counts["received"] += len(messages)
             self._cond.notify_all()
         if callback is not None:
-            self._run_callback(callback, (message,), key)
+            for m in messages:
+                self._run_callback(callback, (m,), key)
 
     def _count_reject(self, key: str, exc: Exception) -> None:
         text = f"rejected a sample on {key}: {exc}"
@@ -273,7 +279,7 @@ class SwarmBus(ABC):
             items = dict(self._caches[topic])
         if now_s is None:
             return items
-        return {k: m for k, m in items.items() if _time_of(m) >= now_s - max_age_s}
+        return {k: m for k, m in items.items() if wire.time_of(m) >= now_s - max_age_s}
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Block until ``predicate()`` holds (re-checked after each received sample or

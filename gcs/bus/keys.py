@@ -5,6 +5,7 @@ Layout (``<fleet>`` and names are single key chunks: letters, digits, ``_`` and 
     swarm/<fleet>/vehicle/<id>/state         VehicleState of vehicle <id> (decimal sysid)
     swarm/<fleet>/vehicle/<id>/trajectory    Trajectory planned for vehicle <id> (local planner)
     swarm/<fleet>/vehicle/<id>/reference     its global reference (mission → local planner)
+    swarm/<fleet>/vehicles/<source>/states   StateBatch: many vehicles' states from <source>
     swarm/<fleet>/obstacle/<name>/state      ObstacleState of moving obstacle <name>
     swarm/<fleet>/worker/<name>/alive        liveliness token of planning worker <name>
 
@@ -34,6 +35,7 @@ class Topic(Enum):
     VEHICLE_STATE = "vehicle_state"
     TRAJECTORY = "trajectory"
     REFERENCE = "reference"
+    STATE_BATCH = "state_batch"
     OBSTACLE_STATE = "obstacle_state"
     WORKER_ALIVE = "worker_alive"
 
@@ -43,6 +45,7 @@ _LAYOUT: dict[Topic, tuple[str, str]] = {
     Topic.VEHICLE_STATE: ("vehicle", "state"),
     Topic.TRAJECTORY: ("vehicle", "trajectory"),
     Topic.REFERENCE: ("vehicle", "reference"),
+    Topic.STATE_BATCH: ("vehicles", "states"),
     Topic.OBSTACLE_STATE: ("obstacle", "state"),
     Topic.WORKER_ALIVE: ("worker", "alive"),
 }
@@ -94,6 +97,9 @@ class SwarmKeys:
 
     def reference(self, vehicle_id: int) -> str:
         return self._key(Topic.REFERENCE, str(check_vehicle_id(vehicle_id)))
+
+    def state_batch(self, source: str) -> str:
+        return self._key(Topic.STATE_BATCH, check_name("batch source", source))
 
     def obstacle_state(self, name: str) -> str:
         return self._key(Topic.OBSTACLE_STATE, check_name("obstacle name", name))

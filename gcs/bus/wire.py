@@ -14,6 +14,8 @@ kind 2         Trajectory for one vehicle: ``<HBH`` vehicle_id, flags (bit0 has 
 kind 3         ObstacleState: ``<BB d3d3ddd`` flags (bit0 cylinder), name length, t_s,
                pos_ned_m, vel_ned_m_s, radius_m, height_m (0 for a sphere), then the name
                in UTF-8. 78 + len(name) bytes.
+kind 4         StateBatch: ``<BH`` source name length, count (1..:data:`MAX_BATCH`), the
+               source name in UTF-8, then ``count`` kind-1 bodies (without header).
 =============  ==========================================================================
 
 Reserved flag bits must be zero. :func:`decode` never raises anything but :class:`WireError`
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -37,12 +40,14 @@ MAGIC = b"SB"
 VERSION = 1
 MAX_SAMPLES = 4096
 MAX_TEXT_BYTES = 255
+MAX_BATCH = 1024
 
 
 class Kind(IntEnum):
     VEHICLE_STATE = 1
     TRAJECTORY = 2
     OBSTACLE_STATE = 3
+    STATE_BATCH = 4
 
 
 class WireError(ValueError):
@@ -57,18 +62,44 @@ class VehicleTrajectory:
     trajectory: Trajectory
 
 
-Message = VehicleState | VehicleTrajectory | ObstacleState
+@dataclass(frozen=True)
+class StateBatch:
+    """Several vehicles' states in one message, from one publisher (e.g. a link's tick)."""
+
+    source: str
+    states: tuple[VehicleState, ...]
+
+
+Message = VehicleState | VehicleTrajectory | ObstacleState | StateBatch
+
+
+def ident_of(message: Message) -> int | str:
+    """What a message is about: vehicle id, obstacle name or batch source."""
+    if isinstance(message, ObstacleState):
+        return message.name
+    if isinstance(message, StateBatch):
+        return message.source
+    return message.vehicle_id
+
+
+def time_of(message: VehicleState | VehicleTrajectory | ObstacleState) -> float:
+    """The time that orders messages of one key: ``t_s``, or a trajectory's start."""
+    if isinstance(message, VehicleTrajectory):
+        return message.trajectory.t_start_s
+    return message.t_s
 
 _HEADER = struct.Struct("<2sBB")
 _STATE = struct.Struct("<HBBd3d3ddB")
 _TRAJ = struct.Struct("<HBH")
 _OBST = struct.Struct("<BBd3d3dd d")
+_BATCH = struct.Struct("<BH")
 _F64 = np.dtype("<f8")
 
 # Explicit codes, independent of the enum's declaration order.
 _LANDED_CODE = {LandedState.UNKNOWN: 0, LandedState.ON_GROUND: 1, LandedState.IN_AIR: 2,
                 LandedState.TAKEOFF: 3, LandedState.LANDING: 4}
 _LANDED_OF_CODE = {v: k for k, v in _LANDED_CODE.items()}
+_STATE_HEADER = _HEADER.pack(MAGIC, VERSION, Kind.VEHICLE_STATE)
 
 _ARMED, _YAW_KNOWN = 0x01, 0x02
 _HAS_YAW = 0x01
@@ -110,6 +141,10 @@ def _vehicle_id(what: str, vehicle_id: int) -> int:
 
 def encode_state(state: VehicleState) -> bytes:
     """Bytes of one :class:`VehicleState`; :class:`WireError` for NaN/inf or bad shapes."""
+    return _STATE_HEADER + _state_body(state)
+
+
+def _state_body(state: VehicleState) -> bytes:
     what = f"vehicle state {state.vehicle_id!r}"
     vid = _vehicle_id(what, state.vehicle_id)
     pos = _vec3(what, "pos_ned_m", state.pos_ned_m)
@@ -122,10 +157,19 @@ def encode_state(state: VehicleState) -> bytes:
     elif not math.isnan(yaw):
         raise WireError(f"{what}: yaw_rad is infinite ({yaw}); NaN means unknown")
     mode = _text(what, "mode", state.mode)
-    head = _HEADER.pack(MAGIC, VERSION, Kind.VEHICLE_STATE)
-    body = _STATE.pack(vid, flags, _LANDED_CODE[state.landed], t, *pos, *vel,
-                       yaw if flags & _YAW_KNOWN else 0.0, len(mode))
-    return head + body + mode
+    return _STATE.pack(vid, flags, _LANDED_CODE[state.landed], t, *pos, *vel,
+                       yaw if flags & _YAW_KNOWN else 0.0, len(mode)) + mode
+
+
+def encode_states(source: str, states: Sequence[VehicleState]) -> bytes:
+    """Bytes of a batch of states from one ``source`` (e.g. the link), 1..MAX_BATCH."""
+    what = f"state batch from {source!r}"
+    if not 1 <= len(states) <= MAX_BATCH:
+        raise WireError(f"{what}: {len(states)} states, 1..{MAX_BATCH} fit")
+    name = _text(what, "source", source)
+    bodies = b"".join(_state_body(s) for s in states)
+    return _HEADER.pack(MAGIC, VERSION, Kind.STATE_BATCH) + _BATCH.pack(
+        len(name), len(states)) + name + bodies
 
 
 def encode_trajectory(vehicle_id: int, trajectory: Trajectory) -> bytes:
@@ -170,6 +214,8 @@ def encode(message: Message) -> bytes:
         return encode_trajectory(message.vehicle_id, message.trajectory)
     if isinstance(message, ObstacleState):
         return encode_obstacle(message)
+    if isinstance(message, StateBatch):
+        return encode_states(message.source, message.states)
     raise WireError(f"cannot encode a {type(message).__name__}")
 
 
@@ -201,24 +247,53 @@ def _expect_length(what: str, payload: bytes, length: int) -> None:
 
 
 def _decode_state(payload: bytes) -> VehicleState:
+    state, end = _decode_state_at(payload, _HEADER.size)
+    _expect_length(f"vehicle state {state.vehicle_id}", payload, end)
+    return state
+
+
+def _decode_state_at(payload: bytes, offset: int) -> tuple[VehicleState, int]:
+    """The state whose body starts at ``offset``, and the offset after it."""
     what = "vehicle state"
-    base = _HEADER.size + _STATE.size
+    base = offset + _STATE.size
     if len(payload) < base:
-        raise WireError(f"{what}: {len(payload)} bytes, at least {base} needed")
-    vid, flags, landed, t, *rest = _STATE.unpack_from(payload, _HEADER.size)
+        raise WireError(f"{what}: {len(payload) - offset} bytes, at least {_STATE.size} needed"
+                        " after the header")
+    vid, flags, landed, t, *rest = _STATE.unpack_from(payload, offset)
     pos, vel, yaw, mode_len = rest[0:3], rest[3:6], rest[6], rest[7]
     what = f"vehicle state {vid}"
-    _expect_length(what, payload, base + mode_len)
+    if len(payload) < base + mode_len:
+        raise WireError(f"{what}: mode of {mode_len} bytes runs past the end")
     _check_flags(what, flags, _ARMED | _YAW_KNOWN)
     if landed not in _LANDED_OF_CODE:
         raise WireError(f"{what}: landed code {landed} is not one of {sorted(_LANDED_OF_CODE)}")
     _check_finite(what, "t_s/pos_ned_m/vel_ned_m_s/yaw_rad", (t, *pos, *vel, yaw))
     if not flags & _YAW_KNOWN and not _is_plus_zero(yaw):
         raise WireError(f"{what}: yaw_rad {yaw} is carried while flagged unknown (must be 0)")
-    mode = _decode_text(what, "mode", payload[base:])
-    return VehicleState(vid, t, np.array(pos), np.array(vel),
-                        yaw if flags & _YAW_KNOWN else float("nan"),
-                        armed=bool(flags & _ARMED), mode=mode, landed=_LANDED_OF_CODE[landed])
+    mode = _decode_text(what, "mode", payload[base:base + mode_len])
+    state = VehicleState(vid, t, np.array(pos), np.array(vel),
+                         yaw if flags & _YAW_KNOWN else float("nan"),
+                         armed=bool(flags & _ARMED), mode=mode, landed=_LANDED_OF_CODE[landed])
+    return state, base + mode_len
+
+
+def _decode_batch(payload: bytes) -> StateBatch:
+    what = "state batch"
+    base = _HEADER.size + _BATCH.size
+    if len(payload) < base:
+        raise WireError(f"{what}: {len(payload)} bytes, at least {base} needed")
+    name_len, count = _BATCH.unpack_from(payload, _HEADER.size)
+    if not 1 <= count <= MAX_BATCH:
+        raise WireError(f"{what}: state count {count} is not in 1..{MAX_BATCH}")
+    if len(payload) < base + name_len:
+        raise WireError(f"{what}: source name runs past the end")
+    source = _decode_text(what, "source", payload[base:base + name_len])
+    offset, states = base + name_len, []
+    for _ in range(count):
+        state, offset = _decode_state_at(payload, offset)
+        states.append(state)
+    _expect_length(f"state batch from {source!r}", payload, offset)
+    return StateBatch(source, tuple(states))
 
 
 def _decode_trajectory(payload: bytes) -> VehicleTrajectory:
@@ -271,7 +346,7 @@ def _decode_obstacle(payload: bytes) -> ObstacleState:
 
 
 _DECODERS = {Kind.VEHICLE_STATE: _decode_state, Kind.TRAJECTORY: _decode_trajectory,
-             Kind.OBSTACLE_STATE: _decode_obstacle}
+             Kind.OBSTACLE_STATE: _decode_obstacle, Kind.STATE_BATCH: _decode_batch}
 
 
 _KIND_OF_CODE = {k.value: k for k in Kind}

@@ -53,6 +53,7 @@ class BusOpenError(BusError, UserError):
 _PUT_OPTIONS = {
     Topic.VEHICLE_STATE: {"priority": zenoh.Priority.DATA},
     Topic.OBSTACLE_STATE: {"priority": zenoh.Priority.DATA},
+    Topic.STATE_BATCH: {"priority": zenoh.Priority.DATA},
     Topic.TRAJECTORY: {"priority": zenoh.Priority.INTERACTIVE_HIGH},
     Topic.REFERENCE: {"priority": zenoh.Priority.INTERACTIVE_HIGH},
 }

@@ -313,3 +313,24 @@ def test_a_bus_receives_its_own_publications_and_so_do_others(pair: Pair) -> Non
     assert pair.eventually(lambda: bool(theirs) and theirs[-1].t_s == 0.02)
     assert {s.t_s for s in mine} == {s.t_s for s in theirs} == {0.01, 0.02}
     assert pair.pub.latest_states()[8].t_s == pair.sub.latest_states()[8].t_s == 0.02
+
+
+def test_state_batches_arrive_as_single_states_in_caches_and_callbacks(pair: Pair) -> None:
+    everyone: list[VehicleState] = []
+    only_two: list[VehicleState] = []
+    pair.sub.subscribe_states(everyone.append)
+    pair.sub.subscribe_states(only_two.append, vehicle_id=2)
+    pair.settle(pair.pub.keys.state_batch("link0"))
+    pair.pub.publish_states([sample_state(v, 5) for v in (1, 2, 3)], source="link0")
+    pair.pub.publish_state(sample_state(2, 4))  # older than the batch's: stale
+    pair.pub.publish_states([sample_state(3, 6)], source="link0")
+    assert pair.eventually(lambda: len(everyone) == 5 and len(only_two) == 2)
+    assert [s.vehicle_id for s in everyone[:3]] == [1, 2, 3]
+    assert same_state(everyone[1], sample_state(2, 5))
+    assert [s.t_s for s in only_two] == [0.05, 0.04]
+    latest = pair.sub.latest_states()
+    assert {v: s.t_s for v, s in latest.items()} == {1: 0.05, 2: 0.05, 3: 0.06}
+    stats = pair.sub.stats()
+    assert stats.received == 5 + 2  # both subscriptions count what they accept
+    assert stats.stale == 2  # vehicle 2's late single state, seen by both
+    assert pair.pub.stats().published == 3  # samples

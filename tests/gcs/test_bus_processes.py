@@ -232,7 +232,7 @@ def test_bench_bus_delivers_every_state_on_both_transports(capsys) -> None:
     assert main(["bench", "bus", "--vehicles", "5", "--seconds", "0.3", "--burst", "300",
                  "--port", str(port)]) == 0
     doc = json.loads(capsys.readouterr().out)
-    for transport in ("zenoh", "zenoh-raw", "udp"):
+    for transport in ("zenoh", "zenoh-batched", "zenoh-raw", "udp"):
         paced, burst = doc[transport]["paced"], doc[transport]["burst"]
         assert paced["sent"] == 5 * 9
         assert paced["received"] == paced["sent"]

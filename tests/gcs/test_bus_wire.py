@@ -68,6 +68,27 @@ def test_vehicle_state_round_trip_is_exact(state: VehicleState) -> None:
     assert np.all(np.isfinite(floats))  # an unknown (NaN) yaw travels as a flag, not as NaN
 
 
+@settings(max_examples=50)
+@given(names, st.lists(states, min_size=1, max_size=12))
+def test_state_batch_round_trip_is_exact(source: str, batch: list[VehicleState]) -> None:
+    payload = wire.encode_states(source, batch)
+    assert len(payload) == 7 + len(source) + sum(73 - 4 + len(s.mode.encode()) for s in batch)
+    back = wire.decode(payload, expect=wire.Kind.STATE_BATCH)
+    assert back.source == source
+    assert len(back.states) == len(batch)
+    assert all(same_state(a, b) for a, b in zip(back.states, batch, strict=True))
+
+
+def test_state_batch_limits() -> None:
+    with pytest.raises(WireError, match="0 states"):
+        wire.encode_states("link", [])
+    one = VehicleState(1, 0.0, np.zeros(3), np.zeros(3))
+    with pytest.raises(WireError, match="1025 states"):
+        wire.encode_states("link", [one] * 1025)
+    with pytest.raises(WireError, match="pos_ned_m"):
+        wire.encode_states("link", [one, VehicleState(2, 0.0, np.full(3, np.nan), np.zeros(3))])
+
+
 @settings(max_examples=60)
 @given(trajectories())
 def test_trajectory_round_trip_is_exact(msg: VehicleTrajectory) -> None:
@@ -133,7 +154,9 @@ def _good_payloads() -> list[bytes]:
     traj = Trajectory.hold(1.0, np.array([1.0, 2.0, -3.0]))
     return [wire.encode_state(VehicleState(7, 1.0, np.ones(3), np.zeros(3), mode="HOLD")),
             wire.encode_trajectory(7, traj),
-            wire.encode_obstacle(ObstacleState("o1", 1.0, np.ones(3), np.zeros(3), 0.5, 2.0))]
+            wire.encode_obstacle(ObstacleState("o1", 1.0, np.ones(3), np.zeros(3), 0.5, 2.0)),
+            wire.encode_states("link0", [VehicleState(k, 1.0, np.ones(3), np.zeros(3),
+                                                      mode="OFFBOARD") for k in range(3)])]
 
 
 @settings(max_examples=200)
@@ -192,6 +215,8 @@ def test_keys_layout_parse_and_matching() -> None:
     assert keys.trajectory(12) == "swarm/tud27/vehicle/12/trajectory"
     assert keys.reference(12) == "swarm/tud27/vehicle/12/reference"
     assert keys.parse(keys.reference(12)).topic is Topic.REFERENCE
+    assert keys.state_batch("link0") == "swarm/tud27/vehicles/link0/states"
+    assert keys.parse(keys.state_batch("link0")).name == "link0"
     assert keys.obstacle_state("ball-1") == "swarm/tud27/obstacle/ball-1/state"
     assert keys.worker_alive("w0") == "swarm/tud27/worker/w0/alive"
     assert keys.all_of(Topic.VEHICLE_STATE) == "swarm/tud27/vehicle/*/state"
