@@ -26,6 +26,7 @@ from sim_vehicle.params import AirframeParams
 
 __all__ = [
     "BankError",
+    "BankSnapshot",
     "ControlLimits",
     "LimitsError",
     "Target",
@@ -253,24 +254,76 @@ class VehicleBank:
         return self.resting.copy()
 
     def snapshot(self, i: int) -> VehicleSnapshot:
-        """Vehicle i's state in NED/FRD at t_s."""
+        """Vehicle i's state in NED/FRD at t_s (for all K at once use :meth:`snapshots`)."""
         i = self._index(i)
+        return self._snapshot_rows(slice(i, i + 1)).vehicle(0)
+
+    def snapshots(self) -> BankSnapshot:
+        """Every vehicle's state in NED/FRD at t_s, as (K, ...) arrays computed in one pass;
+        ``snapshots().vehicle(i)`` equals ``snapshot(i)``. Take it once per tick: each call
+        costs about as much as one :meth:`snapshot` (numpy overhead, not K)."""
+        return self._snapshot_rows(slice(None))
+
+    def _snapshot_rows(self, rows: slice) -> BankSnapshot:
         st = self.state
-        att_ned = frames.euler_nwu_to_ned(st.att[i])
-        rates_flu = body_rates_flu(st.att[i], st.att_rate[i])
-        omega = st.omega[i].copy()
+        att_ned = frames.euler_nwu_to_ned(st.att[rows])
+        att_ned[:, S.YAW] = wrap_pi(att_ned[:, S.YAW])
+        omega = st.omega[rows].copy()
+        return BankSnapshot(
+            t_s=self.t_s,
+            pos_ned_m=frames.vec_nwu_to_ned(st.pos[rows]),
+            vel_ned_m_s=frames.vec_nwu_to_ned(st.vel[rows]),
+            acc_ned_m_s2=frames.vec_nwu_to_ned(self.acc_m_s2[rows]),
+            euler_ned_rad=att_ned,
+            rates_frd_rad_s=frames.rates_flu_to_frd(
+                body_rates_flu(st.att[rows], st.att_rate[rows])),
+            motor_omega_rad_s=omega,
+            rotor_power_w=self.model.rotor_power_w(omega),
+            energy_j=st.energy[rows].copy(),
+            landed=self.resting[rows].copy(),
+            armed=self.armed[rows].copy(),
+        )
+
+
+@dataclass(frozen=True)
+class BankSnapshot:
+    """Every vehicle of a bank at t_s, NED/FRD, SI units: row k is vehicle k.
+
+    The arrays are fresh (no view of the bank's state), so rows handed out by
+    :meth:`vehicle` stay valid after the bank steps on.
+    """
+
+    t_s: float
+    pos_ned_m: np.ndarray  # (K, 3)
+    vel_ned_m_s: np.ndarray  # (K, 3)
+    acc_ned_m_s2: np.ndarray  # (K, 3)
+    euler_ned_rad: np.ndarray  # (K, 3) roll, pitch, yaw (NED/FRD ZYX, yaw in [-pi, pi))
+    rates_frd_rad_s: np.ndarray  # (K, 3)
+    motor_omega_rad_s: np.ndarray  # (K, 4)
+    rotor_power_w: np.ndarray  # (K,)
+    energy_j: np.ndarray  # (K,)
+    landed: np.ndarray  # (K,) bool
+    armed: np.ndarray  # (K,) bool
+
+    @property
+    def count(self) -> int:
+        return len(self.energy_j)
+
+    def vehicle(self, k: int) -> VehicleSnapshot:
+        """Row k as a :class:`VehicleSnapshot` (its arrays are views of this snapshot's rows)."""
+        roll, pitch, yaw = self.euler_ned_rad[k].tolist()
         return VehicleSnapshot(
             t_s=self.t_s,
-            pos_ned_m=frames.vec_nwu_to_ned(st.pos[i]),
-            vel_ned_m_s=frames.vec_nwu_to_ned(st.vel[i]),
-            acc_ned_m_s2=frames.vec_nwu_to_ned(self.acc_m_s2[i]),
-            roll_rad=float(att_ned[S.ROLL]),
-            pitch_rad=float(att_ned[S.PITCH]),
-            yaw_rad=float(wrap_pi(att_ned[S.YAW])),
-            rates_frd_rad_s=frames.rates_flu_to_frd(rates_flu),
-            motor_omega_rad_s=omega,
-            rotor_power_w=float(self.model.rotor_power_w(omega)),
-            energy_j=float(st.energy[i]),
-            landed=bool(self.resting[i]),
-            armed=bool(self.armed[i]),
+            pos_ned_m=self.pos_ned_m[k],
+            vel_ned_m_s=self.vel_ned_m_s[k],
+            acc_ned_m_s2=self.acc_ned_m_s2[k],
+            roll_rad=roll,
+            pitch_rad=pitch,
+            yaw_rad=yaw,
+            rates_frd_rad_s=self.rates_frd_rad_s[k],
+            motor_omega_rad_s=self.motor_omega_rad_s[k],
+            rotor_power_w=float(self.rotor_power_w[k]),
+            energy_j=float(self.energy_j[k]),
+            landed=bool(self.landed[k]),
+            armed=bool(self.armed[k]),
         )

@@ -3,17 +3,21 @@
 For each fleet size N the same run measures two layouts of real sim-vehicle processes on
 loopback: N single-vehicle processes (the peer) and ``--processes`` processes of K = ceil(N / P)
 vehicles each (one batched VehicleBank per process). Every vehicle is armed and taken off by
-COMMAND_LONGs, streams PX4 onboard-rate telemetry to one sink socket that this benchmark drains,
-and runs for ``--seconds`` of wall time at speedup 1. Each process reports (``--stats-json``):
-ticks, late ticks (a tick starting more than half a period after its deadline), how far the
-bank was behind the clock at each tick, skipped simulated time, and its CPU time.
+COMMAND_LONGs, streams PX4 onboard-rate telemetry (``--mavlink-mode``) to one sink socket that
+this benchmark drains, and runs for ``--seconds`` of wall time at speedup 1. With ``--gcs-rates``
+the sink then sends every vehicle the SET_MESSAGE_INTERVALs the ground station's preflight sends
+(``gcs.link.preflight.DEFAULT_NEEDS``; the other streams keep their PX4 defaults). Each
+process reports (``--stats-json``): ticks, late ticks (a tick starting more than half a period
+after its deadline), how far the bank was behind the clock at each tick, skipped simulated
+time, and its CPU time.
 
 Reported per layout: late-tick fraction, lateness p50/p99, behind p50/p99, CPU per vehicle
 (% of one core), total cores used, telemetry datagrams received per second; CPU per vehicle
 per *simulated* second (robust to a loaded machine: a starved process skips simulated time)
 and the vehicles per core that projects to; and the ratio batched / per-process of CPU per
 vehicle at equal N. The machine's load average is reported: other work on the cores makes the
-real-time figures pessimistic. A layout is *real time* when no simulated
+real-time figures pessimistic, so the 1-minute load average is recorded before and after
+each layout. A layout is *real time* when no simulated
 time was skipped and the bank was behind by less than 3 ticks at the 99th percentile. JSON out.
 """
 
@@ -34,6 +38,7 @@ import time
 from pathlib import Path
 
 from gcs.errors import UserError
+from gcs.link.preflight import DEFAULT_NEEDS
 from sim_vehicle.autopilot.mav import Codec, mavlink
 
 START_TIMEOUT_S = 60.0
@@ -53,6 +58,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="telemetry rates of the vehicles (default onboard, PX4's API link)")
     parser.add_argument("--tick-hz", type=float, default=100.0,
                         help="vehicles' autopilot loop rate (default 100)")
+    parser.add_argument("--physics-hz", type=float, default=500.0,
+                        help="vehicles' physics rate, simulated time (default 500)")
+    parser.add_argument("--gcs-rates", action="store_true",
+                        help="set the stream rates the ground station's preflight requests")
 
 
 def _sizes(text: str) -> list[int]:
@@ -116,7 +125,8 @@ def _start(first: int, count: int, sink: _Sink, seconds: float, stats: Path,
 
 
 def _run_layout(vehicles: int, per_process: int, seconds: float, workdir: Path,
-                extra: list[str]) -> dict:
+                extra: list[str], gcs_rates: bool) -> dict:
+    load_before = os.getloadavg()[0]
     sink = _Sink()
     procs: list[subprocess.Popen] = []
     stats_files: list[Path] = []
@@ -138,6 +148,9 @@ def _run_layout(vehicles: int, per_process: int, seconds: float, workdir: Path,
                 sink.command(port, v["sysid"], mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
                 sink.command(port, v["sysid"], mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0,
                              math.nan, math.nan, math.nan, math.nan)
+                for need in DEFAULT_NEEDS if gcs_rates else ():
+                    sink.command(port, v["sysid"], mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                 need.msg_id, 1e6 / need.rate_hz)
         t0 = time.monotonic()
         sink.drain(seconds + 1.0)
         received_s = time.monotonic() - t0
@@ -152,7 +165,9 @@ def _run_layout(vehicles: int, per_process: int, seconds: float, workdir: Path,
             proc.stdout.close()
             proc.stderr.close()
         sink.close()
-    return _aggregate(vehicles, per_process, reports, sink, received_s)
+    out = _aggregate(vehicles, per_process, reports, sink, received_s)
+    out["load_avg_1min_before_after"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
+    return out
 
 
 def _aggregate(vehicles: int, per_process: int, reports: list[dict], sink: _Sink,
@@ -194,18 +209,22 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--seconds {args.seconds!r}: must be >= 1")
     if not (math.isfinite(args.tick_hz) and args.tick_hz > 0):
         raise UserError(f"--tick-hz {args.tick_hz!r}: must be > 0")
-    extra = ["--mavlink-mode", args.mavlink_mode, "--tick-hz", repr(args.tick_hz)]
+    if not (math.isfinite(args.physics_hz) and args.physics_hz >= args.tick_hz):
+        raise UserError(f"--physics-hz {args.physics_hz!r}: must be >= --tick-hz")
+    extra = ["--mavlink-mode", args.mavlink_mode, "--tick-hz", repr(args.tick_hz),
+             "--physics-hz", repr(args.physics_hz),
+             "--control-hz", repr(min(250.0, args.physics_hz))]
     trials = []
     ratios = []
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         for n in sizes:
             batched = _run_layout(n, math.ceil(n / args.processes), args.seconds, Path(tmp),
-                                  extra)
+                                  extra, args.gcs_rates)
             batched["layout"] = "batched"
             trials.append(batched)
             if n > args.max_single:
                 continue
-            single = _run_layout(n, 1, args.seconds, Path(tmp), extra)
+            single = _run_layout(n, 1, args.seconds, Path(tmp), extra, args.gcs_rates)
             single["layout"] = "process_per_vehicle"
             trials.append(single)
             ratios.append({
@@ -231,7 +250,11 @@ def run(args: argparse.Namespace) -> int:
                     "load_avg_1min": round(os.getloadavg()[0], 2)},
         "seconds_per_layout": args.seconds,
         "batched_processes": args.processes,
-        "telemetry": f"PX4 {args.mavlink_mode} rates, tick {args.tick_hz:g} Hz",
+        "telemetry": (f"PX4 {args.mavlink_mode} rates"
+                      + (" with the ground station's preflight rates " + ", ".join(
+                          f"{n.name} {n.rate_hz:g} Hz" for n in DEFAULT_NEEDS)
+                         if args.gcs_rates else "")
+                      + f", tick {args.tick_hz:g} Hz, physics {args.physics_hz:g} Hz"),
         "trials": trials,
         "ratios": ratios,
         "real_time_capacity_measured": capacity,

@@ -10,16 +10,24 @@ sim_vehicle imports ``mavlink`` from here, never pymavlink directly.
 sysid/compid and a running sequence number, and parses one UDP datagram at a time (a datagram
 holds whole frames, so bytes left over from a truncated frame are dropped instead of being
 glued to the next datagram).
+
+Packing is done here rather than by pymavlink's ``MAVLink_message.pack``: the same payload
+``struct`` and CRC-16/MCRF4XX with the message's CRC_EXTRA, the same MAVLink 2 trailing-zero
+truncation, but without pymavlink's per-message header object and buffer copies (about 5x
+cheaper; tests check every streamed message byte for byte against pymavlink). Signed links
+fall back to pymavlink.
 """
 
 from __future__ import annotations
 
 import os
+import struct
 
 os.environ["MAVLINK20"] = "1"
 os.environ["MAVLINK_DIALECT"] = "common"
 
 from pymavlink.dialects.v20 import common as mavlink  # (must follow the env)
+from pymavlink.generator import mavcrc
 
 __all__ = ["COMPONENT_ID", "Codec", "ParseCounters", "mavlink"]
 
@@ -36,6 +44,62 @@ class ParseCounters:
         self.bad_frames = 0
         self.unknown_ids = 0
         self.dropped_partial_bytes = 0
+
+
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id
+_CRC = struct.Struct("<H")
+
+
+def _crc16_slow(data: bytes) -> int:
+    return mavcrc.x25crc(data).crc
+
+
+# CRC-16/MCRF4XX of the frame: fastcrc's C function when pymavlink found it, else pymavlink's.
+_crc16 = ((lambda data: mavcrc.mcrf4xx(data, 0xFFFF)) if mavcrc.mcrf4xx is not None
+          else _crc16_slow)
+
+
+class _Layout:
+    """How to serialise one message class: its payload fields in wire order."""
+
+    __slots__ = ("crc_extra", "msg_id", "payload", "unpacker")
+
+    def __init__(self, cls: type[mavlink.MAVLink_message]) -> None:
+        self.msg_id = cls.id
+        self.crc_extra = bytes([cls.crc_extra])
+        self.unpacker = cls.unpacker
+        attrs, arrays = [], []
+        for k, name in enumerate(cls.ordered_fieldnames):
+            is_char = cls.fieldtypes[cls.fieldnames.index(name)] == "char"
+            attrs.append(f"_{name}_raw" if is_char else name)  # pymavlink keeps text raw
+            arrays.append(bool(cls.array_lengths[k]) and not is_char)
+        pack, names = self.unpacker.pack, tuple(attrs)
+        if not any(arrays):
+            self.payload = lambda m: pack(*[getattr(m, a) for a in names])
+        else:
+            fields = tuple(zip(names, arrays, strict=True))
+            self.payload = lambda m: pack(*[v for a, arr in fields
+                                            for v in (getattr(m, a) if arr else (getattr(m, a),))])
+
+
+_LAYOUTS: dict[type, _Layout] = {}
+
+
+def pack_v2(msg: mavlink.MAVLink_message, seq: int, sysid: int, compid: int) -> bytes:
+    """One unsigned MAVLink 2 frame of ``msg`` (what ``msg.pack(mav)`` gives with that
+    sequence number, system and component id)."""
+    cls = type(msg)
+    layout = _LAYOUTS.get(cls)
+    if layout is None:
+        layout = _LAYOUTS[cls] = _Layout(cls)
+    payload = layout.payload(msg)
+    n = len(payload)
+    while n > 1 and payload[n - 1] == 0:  # MAVLink 2 payload truncation
+        n -= 1
+    mid = layout.msg_id
+    body = _HEADER_V2.pack(253, n, 0, 0, seq, sysid, compid, mid & 0xFFFF, mid >> 16)[1:]
+    body += payload[:n]
+    return b"\xfd" + body + _CRC.pack(_crc16(body + layout.crc_extra))
 
 
 class Codec:
@@ -57,9 +121,13 @@ class Codec:
 
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
         """Serialise ``msg`` as a MAVLink 2 frame with the next sequence number."""
-        buf = msg.pack(self._mav)
-        self._mav.seq = (self._mav.seq + 1) % 256
-        return bytes(buf)
+        mav = self._mav
+        if mav.signing.sign_outgoing:
+            buf = bytes(msg.pack(mav))
+        else:
+            buf = pack_v2(msg, mav.seq, self.sysid, self.compid)
+        mav.seq = (mav.seq + 1) % 256
+        return buf
 
     def parse_datagram(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """Every valid message in one datagram; garbage, bad CRCs and unknown ids are counted."""

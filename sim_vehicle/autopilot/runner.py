@@ -96,8 +96,9 @@ class VehicleHost:
         self.autopilots: list[Autopilot] = []
         self.endpoints: list[Endpoint] = []
         try:
+            boot = self.bank.snapshots()
             for i, (cfg, bind, peers) in enumerate(vehicles):
-                ap = Autopilot(cfg, airframe, self.bank.snapshot(i), self.t0_s)
+                ap = Autopilot(cfg, airframe, boot.vehicle(i), self.t0_s)
                 self.autopilots.append(ap)
                 self.endpoints.append(Endpoint(ap, bind, peers))
         except BaseException:
@@ -137,8 +138,9 @@ class VehicleHost:
             self._advanced_s += behind
         t = self.sim_time_s()
         bank = self.bank
+        snaps = bank.snapshots()
         for i, ap in enumerate(self.autopilots):
-            control = ap.tick(t, bank.snapshot(i))
+            control = ap.tick(t, snaps.vehicle(i))
             if ap.params.revision != self._limits_rev[i]:
                 bank.set_limits(i, control_limits(ap.params))
                 self._limits_rev[i] = ap.params.revision

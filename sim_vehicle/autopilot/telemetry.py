@@ -4,11 +4,15 @@ Default rates are PX4's ``mavlink start -m onboard`` (the API/offboard link,
 ``src/modules/mavlink/mavlink_main.cpp``) or ``-m normal`` (a GCS link); SET_MESSAGE_INTERVAL
 changes one (interval in µs; -1 stops it; 0 restores the default). A stream that falls behind
 (the process was late) sends once and continues from now, it does not burst.
+
+The scheduler keeps the streams in a heap ordered by next due time, so a tick looks only at
+the streams that are due (a few of ~14), not at every stream.
 """
 
 from __future__ import annotations
 
 import enum
+import heapq
 import math
 
 from sim_vehicle.autopilot.mav import mavlink
@@ -70,7 +74,11 @@ class TelemetryScheduler:
     def __init__(self, mode: LinkMode, t0_s: float) -> None:
         self._defaults = {mid: 1.0 / hz for mid, hz in DEFAULT_RATES_HZ[mode].items()}
         self._interval: dict[int, float | None] = dict(self._defaults)
-        self._next: dict[int, float] = {mid: t0_s for mid in self._interval}
+        # (next due time, message id, generation); an entry whose generation is not the
+        # message's current one was superseded by SET_MESSAGE_INTERVAL and is dropped.
+        self._heap: list[tuple[float, int, int]] = [(t0_s, mid, 0) for mid in self._interval]
+        heapq.heapify(self._heap)
+        self._generation: dict[int, int] = dict.fromkeys(self._interval, 0)
 
     def can_stream(self, msg_id: int) -> bool:
         return msg_id in BUILDERS and msg_id not in REQUEST_ONLY
@@ -83,21 +91,28 @@ class TelemetryScheduler:
         if not self.can_stream(msg_id) or not math.isfinite(interval_us):
             return False
         if interval_us < 0:
-            self._interval[msg_id] = None
+            interval = None
         elif interval_us == 0:
-            self._interval[msg_id] = self._defaults.get(msg_id)
+            interval = self._defaults.get(msg_id)
         else:
-            self._interval[msg_id] = interval_us * 1e-6
-        self._next[msg_id] = t_s
+            interval = interval_us * 1e-6
+        self._interval[msg_id] = interval
+        generation = self._generation.get(msg_id, 0) + 1
+        self._generation[msg_id] = generation
+        if interval is not None:
+            heapq.heappush(self._heap, (t_s, msg_id, generation))
         return True
 
     def due(self, t_s: float) -> list[int]:
         """Ids to send now; advances each stream's next time."""
-        out = []
-        for mid, interval in self._interval.items():
-            if interval is None or self._next[mid] > t_s:
+        heap = self._heap
+        out: list[int] = []
+        while heap and heap[0][0] <= t_s:
+            when, mid, generation = heapq.heappop(heap)
+            interval = self._interval[mid]
+            if generation != self._generation[mid] or interval is None:
                 continue
             out.append(mid)
-            nxt = self._next[mid] + interval
-            self._next[mid] = nxt if nxt > t_s else t_s + interval
+            nxt = when + interval
+            heapq.heappush(heap, (nxt if nxt > t_s else t_s + interval, mid, generation))
         return out
