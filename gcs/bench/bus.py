@@ -56,7 +56,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate-hz", type=float, default=30.0, help="states per vehicle per s")
     parser.add_argument("--seconds", type=float, default=3.0, help="paced phase per transport")
     parser.add_argument("--burst", type=int, default=20000, help="states in the burst phase")
-    parser.add_argument("--port", type=int, default=17747, help="loopback port (TCP and UDP)")
+    parser.add_argument("--port", type=int, default=17747,
+                        help="first of 4 loopback ports (TCP and UDP)")
+    parser.add_argument("--codec-repeats", type=int, default=20000,
+                        help="encode+decode round trips timed for the codec figures")
 
 
 def _state(vehicle_id: int, k: int, t_s: float) -> VehicleState:
@@ -279,12 +282,12 @@ def _codec(repeats: int = 20000) -> dict:
     timings = {}
     for name, enc, dec in (("wire", wire.encode_state, wire.decode),
                            ("pickle", pickle.dumps, pickle.loads)):
-        per = []
-        for _ in range(5):
+        per, block = [], max(repeats // 5, 1)
+        for _ in range(5):  # median of 5 blocks
             t0 = time.perf_counter()
-            for _ in range(repeats // 5):
+            for _ in range(block):
                 dec(enc(state))
-            per.append((time.perf_counter() - t0) / (repeats // 5) * 1e6)
+            per.append((time.perf_counter() - t0) / block * 1e6)
         timings[name] = {"round_trip_us": float(np.median(per)), "bytes": len(enc(state))}
     timings["ratio_wire_over_pickle"] = (timings["wire"]["round_trip_us"]
                                          / timings["pickle"]["round_trip_us"])
@@ -300,7 +303,8 @@ def run(args: argparse.Namespace) -> int:
         "bench": "bus", "python": platform.python_version(), "machine": platform.machine(),
         "setup": {"vehicles": args.vehicles, "rate_hz": args.rate_hz, "seconds": args.seconds,
                   "burst": args.burst, "state_bytes": len(wire.encode_state(_state(1, 0, 0)))},
-        **results, "ratio_zenoh": ratios, "codec": _codec(),
+        **results, "ratio_zenoh": ratios,
+        "codec": _codec(args.codec_repeats),
     }, indent=2))
     return 0
 

@@ -225,12 +225,12 @@ def test_gcs_router_refuses_a_bad_endpoint_in_one_line(capsys) -> None:
                    "PROTO/HOST:PORT (e.g. tcp/127.0.0.1:7447)"]
 
 
-def test_bench_bus_delivers_every_state_on_both_transports(capsys) -> None:
+def test_bench_bus_delivers_every_state_on_every_transport(capsys) -> None:
     from gcs.cli import main
 
     port = free_port(61)
     assert main(["bench", "bus", "--vehicles", "5", "--seconds", "0.3", "--burst", "300",
-                 "--port", str(port)]) == 0
+                 "--port", str(port), "--codec-repeats", "500"]) == 0
     doc = json.loads(capsys.readouterr().out)
     for transport in ("zenoh", "zenoh-batched", "zenoh-raw", "udp"):
         paced, burst = doc[transport]["paced"], doc[transport]["burst"]
