@@ -56,10 +56,13 @@ def send_setpoint(x, y, z):
                                                 POSITION_ONLY, x, y, z, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
-def wait_mode(custom_mode, timeout):
+def wait_mode(custom_mode, timeout, keep_alive=None):
+    """Wait for a HEARTBEAT showing ``custom_mode``; call ``keep_alive`` every 50 ms meanwhile."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        hb = link.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+        if keep_alive is not None:
+            keep_alive()
+        hb = link.recv_match(type="HEARTBEAT", blocking=True, timeout=0.05)
         if hb is not None and hb.get_srcSystem() == sysid and hb.custom_mode == custom_mode:
             return True
     return False
@@ -95,7 +98,8 @@ print("takeoff done, holding")
 z = -args.altitude
 send_setpoint(0.0, 0.0, z)  # PX4 needs a fresh setpoint before it accepts OFFBOARD
 print("offboard:", command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0))  # param2 = main mode 6
-if not wait_mode(OFFBOARD, timeout=3):
+# Keep streaming while waiting: PX4 leaves OFFBOARD after COM_OF_LOSS_T without setpoints.
+if not wait_mode(OFFBOARD, timeout=3, keep_alive=lambda: send_setpoint(0.0, 0.0, z)):
     sys.exit("vehicle did not switch to OFFBOARD")
 
 ok = True
