@@ -100,6 +100,11 @@ class PotentialField:
         self._lo = np.array([b[0] for b in boxes]).reshape(-1, 3)
         self._hi = np.array([b[1] for b in boxes]).reshape(-1, 3)
 
+    @property
+    def has_static(self) -> bool:
+        """Whether static shapes were given (fleet batching then evaluates per vehicle)."""
+        return bool(self._static)
+
     def _near_static(self, pos: np.ndarray) -> list[Shape]:
         """Shapes whose bounding box is within range (a lower bound on the true distance)."""
         if not self._static:
@@ -175,3 +180,51 @@ class PotentialField:
                                                  dis_offset_m=p.cohesion_min_m)
         goal = attraction_one(to_goal, p.goal_intensity, p.form) if offset_from_slot else zero
         return FieldTerms(obstacle, vehicle, cohesion, goal)
+
+
+def evaluate_many(params: ApfParams, pos_ned_m: np.ndarray, goal_ned_m: np.ndarray,
+                  spheres: list, neighbour_pos_ned_m: np.ndarray,
+                  not_self: np.ndarray) -> list[FieldTerms]:
+    """:meth:`PotentialField.evaluate` for V vehicles at once, for fields without static
+    shapes whose moving obstacles are all spheres (``ObstacleObservation`` with no height).
+
+    ``pos_ned_m``, ``goal_ned_m`` (V, 3) finite; ``neighbour_pos_ned_m`` (M, 3);
+    ``not_self`` (V, M) False where neighbour m is vehicle v itself (excluded). The same
+    terms as the per-vehicle call up to summation order (~1e-16 relative)."""
+    p = params
+    count = len(pos_ned_m)
+    zero = np.zeros((count, 3))
+    obstacle = zero
+    if spheres:
+        c = np.array([o.pos_ned_m for o in spheres], float)
+        r = np.array([o.radius_m for o in spheres], float)
+        d = pos_ned_m[:, None, :] - c[None]
+        length = np.sqrt(np.einsum("vmi,vmi->vm", d, d))
+        unit = np.where(length[..., None] > 0,
+                        d / np.where(length > 0, length, 1.0)[..., None],
+                        np.array([1.0, 0.0, 0.0]))
+        v_dir = unit * np.abs(length - r)[..., None]
+        obstacle = repulsion(v_dir, p.obstacle_intensity, p.obstacle_range_m, p.form
+                             ).reshape(count, -1, 3).sum(axis=1)
+    vehicle = cohesion = zero
+    to_goal = goal_ned_m - pos_ned_m
+    offset = np.sqrt(np.einsum("vi,vi->v", to_goal, to_goal))
+    nb = np.asarray(neighbour_pos_ned_m, float).reshape(-1, 3)
+    has_nb = not_self.any(axis=1)
+    if len(nb) and has_nb.any():
+        away = pos_ned_m[:, None, :] - nb[None]
+        dist = np.where(not_self, np.sqrt(np.einsum("vmi,vmi->vm", away, away)), np.inf)
+        close = dist < p.vehicle_range_m
+        rep = repulsion(np.where(close[..., None], away, 0.0), p.vehicle_intensity,
+                        p.vehicle_range_m, p.form).reshape(count, -1, 3)
+        vehicle = np.where(close[..., None], rep, 0.0).sum(axis=1)
+        fade = np.clip((offset - p.cohesion_fade_start_m)
+                       / (p.cohesion_fade_full_m - p.cohesion_fade_start_m), 0.0, 1.0)
+        fade = np.where(has_nb, fade, 0.0)
+        if (fade > 0).any():
+            nearest = np.argmin(dist, axis=1)
+            to_nearest = -away[np.arange(count), nearest]
+            cohesion = fade[:, None] * attraction(to_nearest, p.cohesion_intensity, p.form,
+                                                  dis_offset_m=p.cohesion_min_m)
+    goal = attraction(to_goal, p.goal_intensity, p.form)
+    return [FieldTerms(obstacle[v], vehicle[v], cohesion[v], goal[v]) for v in range(count)]

@@ -108,24 +108,27 @@ class LocalPlanner:
     def solve_planes(self, t_s: float, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
                      ref_pos_ned_m: np.ndarray, ref_vel_ned_m_s: np.ndarray, planes: PlaneSet,
                      obstacles: list[ObstacleObservation], neighbour_pos_ned_m: np.ndarray,
-                     build_s: float = 0.0) -> LocalPlan:
+                     build_s: float = 0.0, field: FieldTerms | None = None,
+                     field_s: float = 0.0) -> LocalPlan:
         """The rest of :meth:`step` once the planes are built (also fleet.plan_many's per-
         vehicle part): APF bias, then the MPC. ``ref_*`` (N+1, 3) at t + k·dt; obstacles
         finite; neighbour positions (M, 3) without this vehicle; ``build_s`` (seconds) the
-        caller's share of building, reported in the stats."""
+        caller's share of building, reported in the stats; ``field``: the potential field
+        at this position if the caller evaluated it already (``field_s`` seconds, its share)."""
         self._plane_keys = planes.keys
         t1 = time.perf_counter()
         bias = np.zeros(3)
         pos = np.array(pos_ned_m, float)  # copies: the caller may update its state in place
         vel = np.array(vel_ned_m_s, float)
         if self.apf_params.enabled and math.isfinite(float(np.sum(pos))):
-            self.last_field = self.field.evaluate(pos, ref_pos_ned_m[0], obstacles,
-                                                  neighbour_pos_ned_m)
+            self.last_field = field if field is not None else self.field.evaluate(
+                pos, ref_pos_ned_m[0], obstacles, neighbour_pos_ned_m)
             bias = clip_bias(self.mpc_params, self.apf_params, self.last_field.total)
         t2 = time.perf_counter()
         self.last_problem = MpcProblem(t_s, pos, vel, ref_pos_ned_m, ref_vel_ned_m_s, planes,
                                        bias)
-        return self.solver.solve(self.last_problem, extra_build_s=build_s, apf_s=t2 - t1)
+        return self.solver.solve(self.last_problem, extra_build_s=build_s,
+                                 apf_s=t2 - t1 + field_s)
 
     @property
     def plane_keys(self) -> np.ndarray | None:

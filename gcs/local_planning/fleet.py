@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gcs.local_planning.apf import FieldTerms, evaluate_many
 from gcs.local_planning.blend import LocalPlanner, finite_obstacle
 from gcs.local_planning.mpc import LocalPlan
 from gcs.local_planning.planes import (
@@ -182,7 +183,31 @@ class FleetStep:
                                  for pl in self.planners], dtype=np.int64)
         p_pred = predicted_positions(self.planners, times[1:], self.ref_pos[:, 1:])
         self.planes = self._planes(p_pred)
-        self.shared_s = time.perf_counter() - t0  # wall seconds of the shared build
+        t1 = time.perf_counter()
+        self.shared_s = t1 - t0  # wall seconds of the shared build
+        self.fields = self._fields(shared, own_obstacles)
+        self.fields_s = time.perf_counter() - t1
+
+    def _fields(self, shared: list[ObstacleObservation],
+                own_obstacles: Sequence[Sequence[ObstacleObservation]] | None,
+                ) -> dict[int, FieldTerms]:
+        """The potential field of every vehicle with a finite position, in one pass, when
+        the fleet allows it (same ApfParams, no static shapes, only shared sphere
+        obstacles); else {} and each vehicle evaluates its own."""
+        params = self.planners[0].apf_params
+        if (not params.enabled or any(pl.apf_params != params or pl.field.has_static
+                                      for pl in self.planners)
+                or (own_obstacles and any(own_obstacles))
+                or any(o.height_m is not None for o in shared)):
+            return {}
+        pos = np.asarray(self.pos, float)
+        rows = np.nonzero(np.isfinite(pos.sum(axis=1)))[0]
+        if not len(rows):
+            return {}
+        not_self = self.table.ids[None, :] != self.own_ids[rows, None]
+        terms = evaluate_many(params, pos[rows], self.ref_pos[rows, 0], shared,
+                              self.table.pos_ned_m, not_self)
+        return dict(zip(rows.tolist(), terms, strict=True))
 
     def _planes(self, p_veh: np.ndarray) -> FleetPlanes:
         """build_planes for every vehicle: candidates on (V, C, N) arrays, then selection."""
@@ -259,9 +284,11 @@ class FleetStep:
         """Vehicle v's APF + MPC (its share of the shared build counted in its build_s)."""
         planner = self.planners[v]
         others = self.table.pos_ned_m[self.table.ids != self.own_ids[v]]
+        count = len(self.planners)
         return planner.solve_planes(self.t_s, self.pos[v], self.vel[v], self.ref_pos[v],
                                     self.ref_vel[v], self.planes.of(v), self.obstacles[v],
-                                    others, self.shared_s / len(self.planners))
+                                    others, self.shared_s / count, self.fields.get(v),
+                                    self.fields_s / count)
 
 
 def plan_many(planners: Sequence[LocalPlanner], t_s: float, pos_ned_m: np.ndarray,

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from gcs.local_planning.blend import LocalPlanner
-from gcs.local_planning.fleet import plan_many, sample_references
+from gcs.local_planning.fleet import FleetStep, plan_many, sample_references
 from gcs.local_planning.model import DoubleIntegrator
 from gcs.local_planning.params import MpcParams
 from gcs.local_planning.planes import NeighbourObservation, NeighbourTable, ObstacleObservation
@@ -42,12 +42,12 @@ def _scenario(count=6):
     return refs, x
 
 
-def _obstacles(t):
+def _obstacles(t, mixed=True):
     sphere = ObstacleObservation(np.array([0.6 - 0.8 * t, 2.5, -3.4]), np.array([-0.8, 0, 0]),
                                  0.4)
     cylinder = ObstacleObservation(np.array([-1.5 + 0.6 * t, 3.5, -1.0]),
                                    np.array([0.6, 0.0, 0.0]), 0.3, height_m=4.0)
-    return [sphere, cylinder]
+    return [sphere, cylinder] if mixed else [sphere]
 
 
 def _own(t, count):
@@ -56,7 +56,10 @@ def _own(t, count):
     return [[extra] if v == 0 else [] for v in range(count)]
 
 
-def test_plan_many_equals_step_per_vehicle():
+@pytest.mark.parametrize("mixed", [True, False])
+def test_plan_many_equals_step_per_vehicle(mixed):
+    """``mixed``: a cylinder and per-vehicle obstacles (potential field per vehicle); else
+    shared spheres only (the field is batched too)."""
     refs, x = _scenario()
     count = len(refs)
     ids = [10 + v for v in range(count)]
@@ -74,10 +77,13 @@ def test_plan_many_equals_step_per_vehicle():
         table = NeighbourTable.build(
             [NeighbourObservation(ids[v], xt[v, :3], xt[v, 3:], published[v])
              for v in range(count - 1)], t, 0.1, 20)
-        own = _own(t, count)
-        expected = [single[v].step(t, xt[v, :3], xt[v, 3:], refs[v], _obstacles(t) + own[v],
-                                   table) for v in range(count)]
-        got = plan_many(batch, t, xt[:, :3], xt[:, 3:], refs, _obstacles(t), table, own)
+        own = _own(t, count) if mixed else None
+        obs = _obstacles(t, mixed)
+        expected = [single[v].step(t, xt[v, :3], xt[v, 3:], refs[v],
+                                   obs + (own[v] if own else []), table) for v in range(count)]
+        fleet = FleetStep(batch, t, xt[:, :3], xt[:, 3:], refs, obs, table, own)
+        assert len(fleet.fields) == (0 if mixed else count - (tick == 25))  # batched field
+        got = [fleet.plan(v) for v in range(count)]
         for v in range(count):
             a, b = expected[v], got[v]
             assert a.status == b.status
