@@ -1,5 +1,6 @@
-"""Whole missions: hello4 and the 27-vehicle tud27 plan verified end to end, and the
-`gcs plan-mission` command (budget: ~20 s, most of it tud27)."""
+"""Whole missions: hello4 and the 27-vehicle tud27 plan verified end to end, within the
+scenario's vmax / amax, and the `gcs plan-mission` command (budget: ~25 s of CPU, most of it
+tud27, which is planned twice: at the first tick and at the one its limits ask for)."""
 
 from __future__ import annotations
 
@@ -38,6 +39,31 @@ def test_hello4_mission_is_verified_and_flies_from_spawn_to_ground():
         assert np.allclose(t.pos_ned_m[0], sc.fleet.spawn_ned_m[k])
         assert t.pos_ned_m[-1][2] == pytest.approx(0.0)  # landed
     assert _speeds(plan.trajectories).max() <= sc.planning.vmax_m_s * 1.01
+    _assert_within_limits(plan, sc)
+    assert plan.trajectories[0].t_end_s < 40.0  # hello4 is the CI scenario
+
+
+def _assert_within_limits(plan, sc):
+    """The verifier's per-vehicle maxima respect vmax / amax, and agree with finite
+    differences of the flown curve (an independent oracle, sampled at 5 ms)."""
+    lim = plan.verification.limits
+    assert lim is not None
+    assert lim.violations == ()
+    assert lim.vmax_m_s == sc.planning.vmax_m_s
+    assert lim.amax_m_s2 == sc.planning.amax_m_s2
+    assert len(lim.max_acc_m_s2) == sc.fleet.count
+    assert max(lim.max_speed_m_s) <= sc.planning.vmax_m_s
+    assert max(lim.max_acc_m_s2) <= sc.planning.amax_m_s2
+    assert max(lim.max_acc_feedforward_m_s2) <= sc.planning.amax_m_s2
+    dt = 0.005
+    for k, t in enumerate(plan.trajectories):
+        p = t.positions_at(np.arange(t.t_start_s, t.t_end_s, dt))
+        v = np.diff(p, axis=0) / dt
+        a = np.diff(v, axis=0) / dt
+        assert np.linalg.norm(v, axis=1).max() <= lim.max_speed_m_s[k] + 1e-6
+        # Second differences straddling a knot average the two sides' accelerations.
+        assert np.linalg.norm(a, axis=1).max() <= lim.max_acc_m_s2[k] + 1e-6
+        assert np.linalg.norm(a, axis=1).max() >= 0.5 * lim.max_acc_m_s2[k]
 
 
 def test_tud27_mission_is_verified_and_forms_the_patterns():
@@ -51,6 +77,7 @@ def test_tud27_mission_is_verified_and_forms_the_patterns():
     assert v.min_static_clearance_m >= sc.separation.vehicle_radius_m
     assert v.min_moving_clearance_m >= sc.separation.vehicle_radius_m
     assert not v.out_of_bounds
+    _assert_within_limits(plan, sc)
     # During each formation's hold every slot is taken by exactly one vehicle (ROUNDED knots
     # reach the slots ROUNDING_PASSES ticks after the leg's end).
     legs = {leg.target: leg for leg in plan.legs if leg.kind == PhaseKind.FORMATION.value}

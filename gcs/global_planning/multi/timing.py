@@ -2,32 +2,41 @@
 
 A whole mission is one (N, K, 3) array of *knots*: vehicle i is at ``knots[i, j]`` at time
 ``t0_s + j·tick_s``. Between knots every vehicle moves along the straight segment; how it moves
-along it is the time parametrisation, and there are two:
+along it is the time parametrisation, and there are three:
 
-- ``EXACT``: every segment is flown with the same cubic ease ``σ(u) = 3u² − 2u³`` (zero velocity
-  at each knot). All vehicles then share one time scaling, so relative positions stay on the
-  segments the planner checked and separation holds in continuous time exactly as planned.
-- ``SMOOTH``: Catmull-Rom velocities at the knots (continuous velocity, no stop at each knot).
+- ``EXACT``: every segment is flown with the same *bang-bang* time scaling
+  ``s(u) = 2u²`` (u ≤ ½), ``1 − 2(1 − u)²`` (u ≥ ½) — rest at each knot, constant acceleration
+  ``+4Δ/tick²`` then ``−4Δ/tick²`` for a step Δ. All vehicles share one time scaling, so
+  relative positions stay on the segments the planner checked and separation (and clearance)
+  holds in continuous time exactly as planned. With :func:`tick_for` as the tick, every step of
+  at most :func:`step_bound_m` stays within vmax (peak ``2|Δ|/tick``) and amax (``4|Δ|/tick²``)
+  by construction; jerk is impulsive (acceleration jumps at knots and mid-ticks).
+- ``SMOOTH``: Catmull-Rom velocities at the knots (continuous velocity, no stop at each knot),
+  made monotone per axis (zero where an axis turns or holds, at most 3× the smaller adjacent
+  step): each piece then stays inside the bounding box of its two knots — for grid knots the box
+  of cells the corner rule already checked free, so static clearance holds by construction.
   The curve leaves the checked segments by a few centimetres at corners, so it is only used when
-  the verifier confirms it (see :func:`gcs.global_planning.multi.mission.plan_mission`).
+  the verifier confirms separation, clearance *and* the vmax / amax limits (see
+  :func:`gcs.global_planning.multi.mission.plan_mission`).
 - ``ROUNDED``: the knots are first averaged with their neighbours (:func:`rounded_knots`), which
   cuts the grid's corners (lower accelerations), then SMOOTH; likewise only when verified.
 
 Exact positions (spawn points, formation slots) are rarely cell centres: :func:`snap` picks, for
 each, a nearby free cell such that the snapped cells obey the cell rule and the straight
-"settle" moves between exact points and cells, flown simultaneously in one tick, keep the
-separation (checked exactly in metres).
+"settle" moves between exact points and cells, flown simultaneously, keep the separation
+(checked exactly in metres).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from enum import Enum
 
 import numpy as np
 
 from gcs.errors import UserError
-from gcs.global_planning.multi.cells import CellSeparation, MultiGrid, segment_conflict
+from gcs.global_planning.multi.cells import SQRT3, CellSeparation, MultiGrid, segment_conflict
 from gcs.global_planning.multi.reservations import Cell
 from gcs.model.separation import SeparationSpec
 from gcs.model.trajectory import Trajectory
@@ -40,6 +49,24 @@ class Parametrisation(Enum):
 
 
 ROUNDING_PASSES = 2
+_EPS_U = 0.01  # EXACT: samples this fraction of a tick either side of each acceleration jump
+
+
+def step_bound_m(resolution_m: float) -> float:
+    """The longest step (m) any vehicle makes in one tick: a grid corner step, √3·resolution
+    (settle and straight-line phases are split into steps no longer than this)."""
+    return SQRT3 * resolution_m
+
+
+def tick_for(resolution_m: float, vmax_m_s: float, amax_m_s2: float) -> float:
+    """The shortest tick (s) in which the EXACT (bang-bang) parametrisation flies a step of
+    :func:`step_bound_m` within vmax (peak speed ``2L/tick``) and amax (``4L/tick²``)."""
+    for name, value in (("resolution_m", resolution_m), ("vmax_m_s", vmax_m_s),
+                        ("amax_m_s2", amax_m_s2)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    step = step_bound_m(resolution_m)
+    return max(2.0 * step / vmax_m_s, 2.0 * math.sqrt(step / amax_m_s2))
 
 
 def rounded_knots(knots_ned_m: np.ndarray, passes: int = ROUNDING_PASSES) -> np.ndarray:
@@ -97,21 +124,58 @@ def trajectories(t0_s: float, tick_s: float, knots_ned_m: np.ndarray,
                  mode: Parametrisation = Parametrisation.EXACT) -> list[Trajectory]:
     """One :class:`Trajectory` per vehicle from (N, K, 3) knots at ``t0_s + j·tick_s``."""
     k = np.asarray(knots_ned_m, float)
+    if mode is Parametrisation.EXACT:
+        return _bang_bang(t0_s, tick_s, k)
     if mode is Parametrisation.ROUNDED:
         k = rounded_knots(k)
     n, m, _ = k.shape
     t = t0_s + tick_s * np.arange(m)
     vel = np.zeros_like(k)
-    if mode is not Parametrisation.EXACT and m > 2:
-        vel[:, 1:-1] = (k[:, 2:] - k[:, :-2]) / (2 * tick_s)
-        acc = np.zeros_like(k)
+    acc = np.zeros_like(k)
+    if m > 2:
+        d_in, d_out = k[:, 1:-1] - k[:, :-2], k[:, 2:] - k[:, 1:-1]
+        cr = (d_in + d_out) / (2 * tick_s)  # Catmull-Rom
+        # Monotone per axis (Fritsch-Carlson): zero at an axis' turning point or hold, at most
+        # 3× the smaller adjacent step, so each piece stays in its two knots' bounding box
+        # (no overshoot below the ground at a landing, none past a corner's cells).
+        cap = 3 * np.minimum(np.abs(d_in), np.abs(d_out)) / tick_s
+        vel[:, 1:-1] = np.where(d_in * d_out > 0, np.clip(cr, -cap, cap), 0.0)
         acc[:, 1:-1] = (vel[:, 2:] - vel[:, :-2]) / (2 * tick_s)
-    else:
-        step = np.diff(k, axis=1)
-        acc = np.zeros_like(k)
-        # Mean of the one-sided second derivatives of the eased segments at each knot.
-        acc[:, 1:-1] = 3 * (step[:, 1:] - step[:, :-1]) / tick_s**2
     return [Trajectory(t, k[i], vel[i], acc[i]) for i in range(n)]
+
+
+def _bang_bang(t0_s: float, tick_s: float, k: np.ndarray) -> list[Trajectory]:
+    """EXACT: per tick, samples at u = 0, ε, ½ − ε, ½, ½ + ε, 1 − ε (and the last knot).
+
+    Every piece between samples is one of the two quadratics of the tick, which the Hermite
+    interpolation of :class:`Trajectory` reproduces exactly from the sampled positions and
+    velocities; the acceleration feed-forward (interpolated linearly) is the mean of the two
+    sides at u = 0 and ½ and changes over ε·tick there."""
+    n, m, _ = k.shape
+    if m < 2:
+        z = np.zeros((1, 3))
+        return [Trajectory(np.array([t0_s]), k[i], z, z) for i in range(n)]
+    step = np.diff(k, axis=1)  # (n, m - 1, 3)
+    e = _EPS_U
+    u = np.array([0.0, e, 0.5 - e, 0.5, 0.5 + e, 1.0 - e])
+    s = np.where(u <= 0.5, 2 * u**2, 1 - 2 * (1 - u) ** 2)
+    sd = np.where(u <= 0.5, 4 * u, 4 * (1 - u)) / tick_s
+    sdd = np.array([0.0, 4, 4, 0, -4, -4]) / tick_s**2
+    pos = k[:, :-1, None, :] + s[None, None, :, None] * step[:, :, None, :]
+    vel = sd[None, None, :, None] * step[:, :, None, :]
+    acc = sdd[None, None, :, None] * step[:, :, None, :]
+    # At a knot the acceleration jumps from −4·Δ_prev to +4·Δ_next (over tick²): the mean.
+    prev = np.concatenate([np.zeros((n, 1, 3)), step[:, :-1]], axis=1)
+    acc[:, :, 0, :] = 2 * (step - prev) / tick_s**2
+    times = t0_s + tick_s * (np.arange(m - 1)[:, None] + u[None, :])
+    t = np.append(times.ravel(), t0_s + tick_s * (m - 1))
+    end_acc = -2 * step[:, -1] / tick_s**2
+    out = []
+    for i in range(n):
+        out.append(Trajectory(t, np.vstack([pos[i].reshape(-1, 3), k[i, -1]]),
+                              np.vstack([vel[i].reshape(-1, 3), np.zeros(3)]),
+                              np.vstack([acc[i].reshape(-1, 3), end_acc[i]])))
+    return out
 
 
 def path_knots(grid: MultiGrid, paths: Sequence[Sequence[Cell]], span: int | None = None

@@ -5,7 +5,9 @@ Reports the minimum pairwise separation in the separation spec's metric
 any vehicle centre from the static obstacles (exact primitives) and from the moving obstacles at
 their position at the sample time, and every offending pair / vehicle with its worst time.
 Between samples the metric can change at most by ``lipschitz · dt/2`` (from the sampled relative
-speeds), reported as ``min_ratio_lower_bound``. It uses only :mod:`gcs.model`, not the planner.
+speeds), reported as ``min_ratio_lower_bound``. Per vehicle it also reports the maxima of the
+flown curve (speed, acceleration, jerk; :func:`motion_limits`) and, given vmax / amax, which
+vehicles exceed them. It uses only :mod:`gcs.model`, not the planner.
 """
 
 from __future__ import annotations
@@ -41,6 +43,94 @@ class ClearanceViolation:
 
 
 @dataclass(frozen=True)
+class MotionLimits:
+    """Per vehicle, maxima of the curve it flies: the Hermite position curve of its
+    :class:`Trajectory` (what ``positions_at`` and ``sample`` return), piece by piece.
+
+    ``max_acc_m_s2`` is exact (the curve's acceleration is linear in each piece, so extreme at
+    its ends); ``max_speed_m_s`` is an upper bound: the maximum over 65 points per piece plus
+    ``|acc|·piece/128`` (what speed can gain between two points); ``max_jerk_m_s3`` is the
+    largest (constant) jerk inside a piece and ``max_acc_jump_m_s2`` the largest jump of the
+    acceleration at a sample between pieces (an impulse of jerk). ``max_acc_feedforward_m_s2``
+    is the largest acceleration sample sent as feed-forward. ``vmax_m_s`` / ``amax_m_s2`` are the
+    limits checked (None: not checked)."""
+
+    max_speed_m_s: tuple[float, ...]
+    max_acc_m_s2: tuple[float, ...]
+    max_acc_feedforward_m_s2: tuple[float, ...]
+    max_jerk_m_s3: tuple[float, ...]
+    max_acc_jump_m_s2: tuple[float, ...]
+    vmax_m_s: float | None = None
+    amax_m_s2: float | None = None
+    rel_tolerance: float = 1e-9
+
+    @property
+    def violations(self) -> tuple[int, ...]:
+        """Vehicles whose speed exceeds vmax or whose acceleration (curve or feed-forward)
+        exceeds amax."""
+        tol = 1.0 + self.rel_tolerance
+        bad = set()
+        for v in range(len(self.max_speed_m_s)):
+            if self.vmax_m_s is not None and self.max_speed_m_s[v] > self.vmax_m_s * tol:
+                bad.add(v)
+            if self.amax_m_s2 is not None and max(
+                    self.max_acc_m_s2[v], self.max_acc_feedforward_m_s2[v]) > self.amax_m_s2 * tol:
+                bad.add(v)
+        return tuple(sorted(bad))
+
+    def summary(self) -> dict:
+        return {
+            "vmax_m_s": self.vmax_m_s, "amax_m_s2": self.amax_m_s2,
+            "limit_violation_vehicles": list(self.violations),
+            "max_speed_m_s": max(self.max_speed_m_s),
+            "max_acc_m_s2": max(self.max_acc_m_s2),
+            "max_acc_feedforward_m_s2": max(self.max_acc_feedforward_m_s2),
+            "max_jerk_m_s3": max(self.max_jerk_m_s3),
+            "max_acc_jump_m_s2": max(self.max_acc_jump_m_s2),
+            "per_vehicle": {
+                "max_speed_m_s": list(self.max_speed_m_s),
+                "max_acc_m_s2": list(self.max_acc_m_s2),
+                "max_jerk_m_s3": list(self.max_jerk_m_s3),
+                "max_acc_jump_m_s2": list(self.max_acc_jump_m_s2)},
+        }
+
+
+_SPEED_POINTS = 65
+
+
+def _curve_maxima(t: Trajectory) -> tuple[float, float, float, float, float]:
+    """(speed, acceleration, feed-forward acceleration, jerk, acceleration jump) maxima."""
+    ff = float(np.linalg.norm(t.acc_ned_m_s2, axis=1).max())
+    if len(t.t_s) < 2:
+        return 0.0, 0.0, ff, 0.0, 0.0
+    h = np.diff(t.t_s)[:, None]
+    p0, p1 = t.pos_ned_m[:-1], t.pos_ned_m[1:]
+    m0, m1 = h * t.vel_ned_m_s[:-1], h * t.vel_ned_m_s[1:]
+    # p(u) = p0 + m0·u + a2·u² + a3·u³ on each piece (u ∈ [0, 1], t = t_k + u·h).
+    a2 = 3 * (p1 - p0) - 2 * m0 - m1
+    a3 = 2 * (p0 - p1) + m0 + m1
+    acc0 = 2 * a2 / h**2
+    acc1 = (2 * a2 + 6 * a3) / h**2
+    acc = max(float(np.linalg.norm(acc0, axis=1).max()), float(np.linalg.norm(acc1, axis=1).max()))
+    jerk = float(np.linalg.norm(6 * a3 / h**3, axis=1).max())
+    jump = float(np.linalg.norm(acc0[1:] - acc1[:-1], axis=1).max()) if len(h) > 1 else 0.0
+    u = np.linspace(0.0, 1.0, _SPEED_POINTS)[None, :, None]
+    vel = (m0[:, None] + 2 * a2[:, None] * u + 3 * a3[:, None] * u**2) / h[:, None]
+    # Between two of the points speed can rise by at most |acc|·(spacing/2): an upper bound.
+    acc_piece = np.maximum(np.linalg.norm(acc0, axis=1), np.linalg.norm(acc1, axis=1))
+    slack = acc_piece * h[:, 0] / (2 * (_SPEED_POINTS - 1))
+    speed = float((np.linalg.norm(vel, axis=2).max(axis=1) + slack).max())
+    return speed, acc, ff, jerk, jump
+
+
+def motion_limits(trajs: Sequence[Trajectory], vmax_m_s: float | None = None,
+                  amax_m_s2: float | None = None) -> MotionLimits:
+    """Speed / acceleration / jerk maxima of every trajectory (see :class:`MotionLimits`)."""
+    cols = list(zip(*(_curve_maxima(t) for t in trajs), strict=True))
+    return MotionLimits(*(tuple(c) for c in cols), vmax_m_s=vmax_m_s, amax_m_s2=amax_m_s2)
+
+
+@dataclass(frozen=True)
 class Verification:
     min_ratio: float
     min_ratio_pair: tuple[int, int]
@@ -55,6 +145,7 @@ class Verification:
     sample_dt_s: float
     n_samples: int
     tolerance: float = 1e-9
+    limits: MotionLimits | None = None
 
     @property
     def min_clearance_m(self) -> float:
@@ -63,7 +154,8 @@ class Verification:
     @property
     def ok(self) -> bool:
         return (not self.conflicts and not self.clearance_violations
-                and not self.out_of_bounds and self.min_ratio >= 1.0 - self.tolerance)
+                and not self.out_of_bounds and self.min_ratio >= 1.0 - self.tolerance
+                and (self.limits is None or not self.limits.violations))
 
     def summary(self) -> dict:
         """JSON-ready summary (units in the key names)."""
@@ -86,6 +178,7 @@ class Verification:
             "offending_clearances": [
                 {"vehicle": c.vehicle, "obstacle": c.obstacle, "t_s": c.t_s,
                  "clearance_m": c.clearance_m} for c in self.clearance_violations[:50]],
+            "motion": None if self.limits is None else self.limits.summary(),
         }
 
 
@@ -110,14 +203,16 @@ def _pairwise(pos: np.ndarray, times: np.ndarray, spec: SeparationSpec, chunk: i
 
 def verify(trajs: Sequence[Trajectory], spec: SeparationSpec, world: World, *,
            sample_dt_s: float = 0.02, required_clearance_m: float | None = None,
-           ground_tolerance_m: float = 1e-6, tolerance: float = 1e-9) -> Verification:
+           ground_tolerance_m: float = 1e-6, tolerance: float = 1e-9,
+           vmax_m_s: float | None = None, amax_m_s2: float | None = None) -> Verification:
     """Sample ``trajs`` every ``sample_dt_s`` over their joint span (each clamped to its own
-    span, i.e. holding its end point) and measure separation and clearance.
+    span, i.e. holding its end point) and measure separation, clearance and motion maxima.
 
     ``required_clearance_m`` defaults to the vehicle radius. Vehicles may touch the ground
     (z = 0, spawn and landing) but not leave the bounds by more than ``ground_tolerance_m``.
     A pair conflicts when its ratio is below ``1 − tolerance`` (floating-point rounding of
     exactly-spaced vehicles, e.g. stacked exactly ``vertical_m`` apart, is not a conflict).
+    With ``vmax_m_s`` / ``amax_m_s2`` (m/s, m/s²), a vehicle exceeding them makes ``ok`` false.
     """
     if not trajs:
         raise ValueError("no trajectories to verify")
@@ -177,4 +272,5 @@ def verify(trajs: Sequence[Trajectory], spec: SeparationSpec, world: World, *,
         min_ratio_lower_bound=lower, min_static_clearance_m=min_static,
         min_moving_clearance_m=min_moving, required_clearance_m=need,
         conflicts=tuple(conflicts), clearance_violations=tuple(viol), out_of_bounds=oob,
-        sample_dt_s=sample_dt_s, n_samples=s, tolerance=tolerance)
+        sample_dt_s=sample_dt_s, n_samples=s, tolerance=tolerance,
+        limits=motion_limits(trajs, vmax_m_s, amax_m_s2))
