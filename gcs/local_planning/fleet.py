@@ -34,10 +34,10 @@ from gcs.local_planning.planes import (
     NeighbourTable,
     ObstacleObservation,
     PlaneSet,
-    assign_slots,
     neighbour_planes,
     obstacle_planes,
     shortlist,
+    slots_for,
 )
 from gcs.local_planning.reference import hermite
 from gcs.model.trajectory import Trajectory
@@ -260,15 +260,17 @@ class FleetStep:
         margin = margin - INCUMBENT_BONUS_M * (keys[:, :, None] == previous[:, None, :]).any(2)
         score = np.where(dist.min(axis=2) <= p.plane_range_m, margin, np.inf)
         chosen = np.argsort(score, axis=1, kind="stable")[:, :p_max]
-        finite = np.isfinite(np.take_along_axis(score, chosen, axis=1))
+        finite = np.isfinite(np.take_along_axis(score, chosen, axis=1)).tolist()
+        chosen_keys = np.take_along_axis(keys, chosen, axis=1).tolist()
+        prev, chosen = previous.tolist(), chosen.tolist()
         vi, si, ci = [], [], []
         for v in range(len(chosen)):  # ≤ P entries each: slot bookkeeping in Python
-            picks = chosen[v][finite[v]]
-            if len(picks):
-                slots = assign_slots(keys[v, picks], previous[v])
+            picks = [c for c, ok in zip(chosen[v], finite[v], strict=True) if ok]
+            if picks:
+                ks = [k for k, ok in zip(chosen_keys[v], finite[v], strict=True) if ok]
                 vi += [v] * len(picks)
-                si += slots.tolist()
-                ci += picks.tolist()
+                si += slots_for(ks, prev[v])
+                ci += picks
         if not vi:
             return
         vi, si, ci = np.array(vi), np.array(si), np.array(ci)

@@ -180,13 +180,16 @@ def neighbour_planes(p_veh: np.ndarray, q_nb: np.ndarray, spec: SeparationSpec,
     p = np.broadcast_to(p_veh, q_nb.shape)
     sign = np.ones(q_nb.shape[0]) if tie_sign is None else np.asarray(tie_sign, float)
     d = p - q_nb
-    d_h = np.linalg.norm(d[..., :2], axis=-1)
-    stacked = np.abs(d[..., 2]) / spec.vertical_m > d_h / spec.horizontal_m
-    u_h, flat_bad = _unit(np.concatenate([d[..., :2], np.zeros_like(d_h)[..., None]], axis=-1))
-    u_h = np.where(flat_bad[..., None], sign[..., None, None] * FALLBACK_NORMAL, u_h)
-    u_v = np.zeros_like(d)
-    u_v[..., 2] = np.where(d[..., 2] >= 0, 1.0, -1.0)
-    normal = np.where(stacked[..., None], u_v, u_h)
+    d_n, d_e, d_d = d[..., 0], d[..., 1], d[..., 2]
+    d_h = np.hypot(d_n, d_e)
+    stacked = np.abs(d_d) / spec.vertical_m > d_h / spec.horizontal_m
+    flat_bad = d_h < _EPS  # horizontally coincident: ±FALLBACK_NORMAL (north) by tie sign
+    safe = np.where(flat_bad, 1.0, d_h)
+    # Stacked: (0, 0, ±1); else the horizontal unit vector of d.
+    normal = np.empty_like(d)
+    normal[..., 0] = np.where(stacked, 0.0, np.where(flat_bad, sign[..., None], d_n / safe))
+    normal[..., 1] = np.where(stacked | flat_bad, 0.0, d_e / safe)
+    normal[..., 2] = np.where(stacked, np.where(d_d >= 0, 1.0, -1.0), 0.0)
     sep = np.where(stacked, spec.vertical_m, spec.horizontal_m) + margin_m
     mid = 0.5 * (p + q_nb)
     offset = np.einsum("...i,...i->...", normal, mid) + 0.5 * sep
@@ -288,12 +291,14 @@ def shortlist(min_dist: np.ndarray, keep: int) -> np.ndarray:
 
 def assign_slots(chosen_keys: np.ndarray, previous: np.ndarray) -> np.ndarray:
     """Slot of each chosen key: its previous slot if it had one, else the first free one."""
-    prev = previous.tolist()
-    keys = chosen_keys.tolist()
-    slots = [prev.index(k) if k in prev else -1 for k in keys]  # ≤ P (a few) entries
+    return np.array(slots_for(chosen_keys.tolist(), previous.tolist()), dtype=np.int64)
+
+
+def slots_for(keys: list[int], prev: list[int]) -> list[int]:
+    """:func:`assign_slots` on plain lists (≤ P, a few, entries)."""
+    slots = [prev.index(k) if k in prev else -1 for k in keys]
     free = [j for j in range(len(prev)) if j not in slots]
-    slots = [j if j >= 0 else free.pop(0) for j in slots]
-    return np.array(slots, dtype=np.int64)
+    return [j if j >= 0 else free.pop(0) for j in slots]
 
 
 def select_planes(cand: Candidates, p_veh: np.ndarray, max_planes: int, range_m: float,
