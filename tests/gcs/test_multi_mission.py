@@ -4,6 +4,7 @@ tud27, which is planned twice: at the first tick and at the one its limits ask f
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -12,8 +13,9 @@ import pytest
 
 from gcs.cli import main
 from gcs.config import PhaseKind, load_scenario
-from gcs.global_planning.multi.mission import MissionStatus, plan_mission
-from gcs.global_planning.multi.timing import ROUNDING_PASSES
+from gcs.global_planning.multi import mission
+from gcs.global_planning.multi.mission import MissionStatus, fast_tick_s, plan_mission
+from gcs.global_planning.multi.timing import ROUNDING_PASSES, tick_for
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -64,6 +66,32 @@ def _assert_within_limits(plan, sc):
         # Second differences straddling a knot average the two sides' accelerations.
         assert np.linalg.norm(a, axis=1).max() <= lim.max_acc_m_s2[k] + 1e-6
         assert np.linalg.norm(a, axis=1).max() >= 0.5 * lim.max_acc_m_s2[k]
+
+
+def _low_amax(amax_m_s2: float):
+    sc = load_scenario(ROOT / "scenarios/hello4.toml")
+    return dataclasses.replace(sc, planning=dataclasses.replace(sc.planning,
+                                                                amax_m_s2=amax_m_s2))
+
+
+def test_a_low_amax_is_met_by_re_planning_on_the_predicted_longer_tick():
+    sc = _low_amax(0.8)  # hello4's ROUNDED peaks at ~1.2 m/s² on the first tick
+    plan = plan_mission(sc)
+    first = fast_tick_s(mission.DEFAULT_RESOLUTION_M, sc.planning.vmax_m_s)
+    assert plan.status is MissionStatus.VERIFIED
+    assert first < plan.tick_s < tick_for(mission.DEFAULT_RESOLUTION_M, sc.planning.vmax_m_s,
+                                          sc.planning.amax_m_s2)
+    assert any(n.startswith(f"tick {first:.3f} s: rounded exceeds") for n in plan.notes)
+    _assert_within_limits(plan, sc)
+
+
+def test_the_last_tick_is_tick_for_and_keeps_the_limits(monkeypatch):
+    monkeypatch.setattr(mission, "TICK_MARGIN", 1e6)  # no predicted tick: straight to the last
+    sc = _low_amax(0.5)
+    plan = plan_mission(sc)
+    assert plan.tick_s == tick_for(mission.DEFAULT_RESOLUTION_M, sc.planning.vmax_m_s, 0.5)
+    assert plan.status is MissionStatus.VERIFIED
+    _assert_within_limits(plan, sc)
 
 
 def test_tud27_mission_is_verified_and_forms_the_patterns():

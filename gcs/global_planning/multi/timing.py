@@ -20,6 +20,8 @@ along it is the time parametrisation, and there are three:
   :func:`gcs.global_planning.multi.mission.plan_mission`).
 - ``ROUNDED``: the knots are first averaged with their neighbours (:func:`rounded_knots`), which
   cuts the grid's corners (lower accelerations), then SMOOTH; likewise only when verified.
+  For both, the acceleration feed-forward is the curve's own (averaged across each knot, where
+  it jumps).
 
 Exact positions (spawn points, formation slots) are rarely cell centres: :func:`snap` picks, for
 each, a nearby free cell such that the snapped cells obey the cell rule and the straight
@@ -140,7 +142,15 @@ def trajectories(t0_s: float, tick_s: float, knots_ned_m: np.ndarray,
         # (no overshoot below the ground at a landing, none past a corner's cells).
         cap = 3 * np.minimum(np.abs(d_in), np.abs(d_out)) / tick_s
         vel[:, 1:-1] = np.where(d_in * d_out > 0, np.clip(cr, -cap, cap), 0.0)
-        acc[:, 1:-1] = (vel[:, 2:] - vel[:, :-2]) / (2 * tick_s)
+    if m > 1:
+        # Feed-forward = the Hermite curve's own acceleration: its one-sided values at each
+        # knot (it is linear in each piece), averaged where they differ.
+        d = np.diff(k, axis=1)
+        m0, m1 = tick_s * vel[:, :-1], tick_s * vel[:, 1:]
+        start = (6 * d - 4 * m0 - 2 * m1) / tick_s**2
+        end = (-6 * d + 2 * m0 + 4 * m1) / tick_s**2
+        acc[:, 0], acc[:, -1] = start[:, 0], end[:, -1]
+        acc[:, 1:-1] = 0.5 * (end[:, :-1] + start[:, 1:])
     return [Trajectory(t, k[i], vel[i], acc[i]) for i in range(n)]
 
 
