@@ -10,11 +10,13 @@ target (straight "settle" moves, split into steps no longer than a grid corner s
 phase's hold. Formation slots (and landing spots) are assigned first, by the
 scenario's rule (Hungarian on squared distances, or fixed).
 
-The tick is :func:`.timing.tick_for` (resolution, vmax, amax): long enough that EXACT flies
-every step within vmax and amax. The knots become trajectories with the first parametrisation
-the verifier passes — separation, clearance *and* the scenario's vmax / amax — trying ROUNDED
-(corners cut), SMOOTH, then EXACT (which keeps the planner's guarantee and the limits by
-construction); all attempts are reported.
+The knots become trajectories with the first parametrisation the verifier passes —
+separation, clearance *and* the scenario's vmax / amax — trying ROUNDED (corners cut), then
+SMOOTH; when neither passes, the whole mission is planned again on a longer tick (moving
+obstacles keep their own clock, so the time scale is changed before reservation, never after),
+at most up to :func:`.timing.tick_for`, where EXACT too is tried and keeps the planner's
+guarantee and the limits by construction (see :func:`plan_mission`). All attempts are
+reported.
 """
 
 from __future__ import annotations

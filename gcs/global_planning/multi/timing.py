@@ -13,8 +13,9 @@ along it is the time parametrisation, and there are three:
   by construction; jerk is impulsive (acceleration jumps at knots and mid-ticks).
 - ``SMOOTH``: Catmull-Rom velocities at the knots (continuous velocity, no stop at each knot),
   made monotone per axis (zero where an axis turns or holds, at most 3× the smaller adjacent
-  step): each piece then stays inside the bounding box of its two knots — for grid knots the box
-  of cells the corner rule already checked free, so static clearance holds by construction.
+  step): each piece then stays inside the bounding box of its two knots — for a grid move the
+  box the corner rule checked free, so static clearance holds by construction on planned grid
+  moves (settle moves, and ROUNDED's off-grid knots, rely on the verifier).
   The curve leaves the checked segments by a few centimetres at corners, so it is only used when
   the verifier confirms separation, clearance *and* the vmax / amax limits (see
   :func:`gcs.global_planning.multi.mission.plan_mission`).
