@@ -138,3 +138,26 @@ def test_sample_references_equals_sample_many():
         s = sample_many(ref, times)
         np.testing.assert_allclose(pos[i], s.pos_ned_m, atol=1e-12)
         np.testing.assert_allclose(vel[i], s.vel_ned_m_s, atol=1e-12)
+
+
+def test_coincident_vehicles_get_opposite_tie_normals_as_in_step():
+    """Two vehicles predicted at the same point: the id-derived tie signs must orient their
+    planes oppositely, in the batch exactly as in the per-vehicle call."""
+    ref = _ref([0.0, 0.0, -3.0], [0.0, 0.5, 0.0], 20)
+    x = np.tile(np.r_[ref.pos_ned_m[0], ref.vel_ned_m_s[0]], (2, 1))
+    single = [LocalPlanner(vehicle_id=v) for v in (3, 8)]
+    batch = [LocalPlanner(vehicle_id=v) for v in (3, 8)]
+    table = NeighbourTable.build([NeighbourObservation(v, x[i, :3], x[i, 3:])
+                                  for i, v in enumerate((3, 8))], 0.0, 0.1, 20)
+    got = plan_many(batch, 0.0, x[:, :3], x[:, 3:], [ref, ref], (), table)
+    normals = []
+    for i in range(2):
+        exp = single[i].step(0.0, x[i, :3], x[i, 3:], ref, (), table)
+        np.testing.assert_allclose(got[i].trajectory.pos_ned_m, exp.trajectory.pos_ned_m,
+                                   atol=TOL)
+        planes = batch[i].last_problem.planes
+        np.testing.assert_array_equal(planes.normals, single[i].last_problem.planes.normals)
+        slot = int(np.nonzero(planes.active[0])[0][0])
+        normals.append(planes.normals[0, slot])
+    np.testing.assert_allclose(normals[0], [1.0, 0.0, 0.0])  # tie sign +1: neighbour id 8 > 3
+    np.testing.assert_allclose(normals[1], [-1.0, 0.0, 0.0])  # opposite: the pair's halves
