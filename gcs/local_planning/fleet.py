@@ -167,7 +167,9 @@ class FleetStep:
             raise ValueError(f"plan_many: {count} planners but {len(references)} references, "
                              f"{len(pos_ned_m)} positions, {len(vel_ned_m_s)} velocities")
         self.t_s = t_s
-        self.pos, self.vel = pos_ned_m, vel_ned_m_s
+        # Copies: the caller may update its state arrays while the vehicles are planned.
+        self.pos = np.array(pos_ned_m, float).reshape(count, 3)
+        self.vel = np.array(vel_ned_m_s, float).reshape(count, 3)
         times = t_s + p.dt_s * np.arange(p.horizon_steps + 1)
         self.ref_pos, self.ref_vel = sample_references(references, times)
         shared = [o for o in obstacles if finite_obstacle(o)]
