@@ -71,7 +71,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "much of the jitter is the garbage collector's)")
     parser.add_argument("--modes", default="sim,emulated",
                         help="sim (sim-vehicle processes) and/or emulated (bare-socket "
-                             "vehicles from the probe process)")
+                             "vehicles played by one emulator process)")
 
 
 def _pcts(values, scale: float = 1.0) -> dict[str, float]:
