@@ -21,19 +21,12 @@ from gcs.model.vehicle import VehicleState
 from gcs.workers.plan_file import save_references
 from gcs.workers.planned_mission import free_tcp_port
 from gcs.workers.processes import WorkerPool, WorkerStartError
+from tests.gcs.test_fly_cli import pid_gone
 
 pytestmark = pytest.mark.integration
 
 BESIDE = np.array([0.3, 0.0, 0.0])
 SCENARIO = os.path.join(os.path.dirname(__file__), "..", "..", "scenarios", "hello4.toml")
-
-
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    return False
 
 
 def _reference(sysid: int) -> Trajectory:
@@ -83,7 +76,7 @@ def test_worker_processes_plan_over_zenoh_and_stop_by_pid_or_on_eof(tmp_path):
         stats = pool.stop()
         assert stats[1]["event"] == "stopped"
         assert stats[1]["plans"] >= 2
-        assert all(_gone(p) for p in pids)
+        assert all(pid_gone(p) for p in pids)
     finally:
         pool.stop()
         bus.close()
