@@ -151,6 +151,7 @@ class MpcSolver:
         self._lever = params.dt_s**2 * (np.arange(1, self.layout.steps + 1) - 0.5)
         self._shift_index: dict[int, np.ndarray] = {}
         self._lever_slots = np.repeat(self._lever[:, None], self.layout.planes, axis=1)
+        self._phi, self._gamma = rollout_matrices(self.model, self.layout.steps)
 
     @property
     def last_plan(self) -> Trajectory | None:
@@ -201,7 +202,7 @@ class MpcSolver:
         if self.record:
             self.last_qp = QpRecord(problem, x0, self._normals.copy(), offsets.copy(),
                                     active.copy(), lo.copy(), hi.copy(), acc[0].copy())
-        xs = self.model.rollout(x0, acc)
+        xs = (self._phi @ x0 + self._gamma @ acc.ravel()).reshape(lay.steps + 1, NX)
         acc, bias_fraction = self._add_bias(xs, acc, bias, offsets, active)
         traj = self._trajectory(problem.t_s, x0, acc, xs)
         slack = z[lay.s0:] / slack_scale(self.params)
@@ -337,6 +338,15 @@ def _sane_state(x: np.ndarray) -> bool:
     return (abs(v[0]) < SANE_POSITION_M and abs(v[1]) < SANE_POSITION_M
             and abs(v[2]) < SANE_POSITION_M and abs(v[3]) < SANE_SPEED_M_S
             and abs(v[4]) < SANE_SPEED_M_S and abs(v[5]) < SANE_SPEED_M_S)
+
+
+def rollout_matrices(model: DoubleIntegrator, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Φ ((N+1)·6, 6), Γ ((N+1)·6, N·3) with vec(x_0..x_N) = Φ x_0 + Γ vec(a_0..a_{N−1}):
+    ``model.rollout`` as one matrix product (columns are rollouts of unit vectors)."""
+    phi = np.column_stack([model.rollout(e, np.zeros((steps, NU))).ravel() for e in np.eye(NX)])
+    gamma = np.column_stack([model.rollout(np.zeros(NX), e.reshape(steps, NU)).ravel()
+                             for e in np.eye(steps * NU)])
+    return phi, gamma
 
 
 def shifted_index(layout: Layout, shift: int) -> np.ndarray:
