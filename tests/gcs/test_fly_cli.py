@@ -222,9 +222,9 @@ def test_no_sim_refuses_bad_failsafes_then_flies_and_never_stops_vehicles_it_did
                                  text=True, timeout=60, cwd=tmp_path)
         assert refused.returncode == 2, refused.stderr
         lines = refused.stderr.strip().splitlines()
-        assert len(lines) == 1
+        assert len(lines) == 1, refused.stderr
         assert "preflight refused" in lines[0]
-        assert "vehicle 93: COM_OBL_RC_ACT = 0" in lines[0]
+        assert "vehicle 93: COM_OBL_RC_ACT = 0" in lines[0], lines[0]
         assert ours.alive()
 
         tlog = tmp_path / "nosim.tlog"
@@ -233,7 +233,7 @@ def test_no_sim_refuses_bad_failsafes_then_flies_and_never_stops_vehicles_it_did
                                timeout=90, cwd=tmp_path)
         assert flown.returncode == 0, flown.stderr[-2000:]
         summary = json.loads(flown.stdout.strip().splitlines()[-1])
-        assert summary["status"] == "ok"
+        assert summary["status"] == "ok", summary
         assert "sim_pid" not in summary
         assert [p["kind"] for p in summary["phases"]] == ["takeoff", "land"]
         time.sleep(0.5)
@@ -246,7 +246,7 @@ def test_no_sim_refuses_bad_failsafes_then_flies_and_never_stops_vehicles_it_did
                                        sc.fleet.spawn_ned_m[k][:2] + np.array([0.0, 1.0]),
                                        atol=0.3)
             assert armed[sysid] is False
-        assert summary["min_separation_ratio"] >= 1.0
+        assert summary["min_separation_ratio"] >= 1.0, summary
     finally:
         ours.stop()
     assert not ours.alive()
