@@ -9,7 +9,9 @@ APF + OSQP solve runs. A vehicle's step time is its own part plus 1/K of the tic
 part (wall: perf_counter, CPU: thread_time), giving p50 / p99 / max per vehicle and, per
 tick, the sum over vehicles against the 20 Hz and 50 Hz deadlines on one core, for
 K = ``--vehicles`` and K = 100. A shorter run with ``LocalPlanner.step`` per vehicle (no
-batching) is reported alongside (``single_*``).
+batching) is reported alongside (``single_*``), and one as the worker configures it with two
+static cylinders beside the path (``static_*``): shapes in every planner's field, and as
+per-vehicle plane obstacles (the potential field is then evaluated per vehicle).
 
 Peers, in the same run, on QPs recorded from that run (the exact planes the OSQP path used):
 the same MPC written the straightforward way in cvxpy and rebuilt every step (as the seed
@@ -30,6 +32,7 @@ import cvxpy as cp
 import numpy as np
 
 from gcs.errors import UserError
+from gcs.local_planning.apf import shape_of
 from gcs.local_planning.blend import LocalPlanner
 from gcs.local_planning.fleet import FleetStep
 from gcs.local_planning.model import DoubleIntegrator, stage_weights, terminal_weight
@@ -209,14 +212,24 @@ def _reference(slot: np.ndarray, duration_s: float) -> Trajectory:
     return Trajectory(t, pos, np.tile([1.0, 0.0, 0.0], (len(t), 1)), np.zeros_like(pos))
 
 
-def _run(count: int, seconds: float, record: int, batched: bool = True) -> dict:
+def _static(slots: np.ndarray) -> list[ObstacleObservation]:
+    """Two tall static cylinders just beside the formation's path (within plane range)."""
+    lo, hi = slots.min(axis=0), slots.max(axis=0)
+    return [ObstacleObservation(np.array([hi[0] + 3.0, east, 0.0]), np.zeros(3), 0.4,
+                                height_m=-lo[2] + 5.0) for east in (lo[1] - 1.2, hi[1] + 1.2)]
+
+
+def _run(count: int, seconds: float, record: int, batched: bool = True,
+         static: bool = False) -> dict:
     """Closed loop of ``count`` planners; per-step times and (optionally) recorded QPs.
     ``batched``: plan through fleet.FleetStep (shared build + per-vehicle part), else
-    ``LocalPlanner.step`` per vehicle."""
+    ``LocalPlanner.step`` per vehicle. ``static``: with :func:`_static` cylinders."""
     slots = _slots(count)
     moving = _obstacles(slots)
     refs = [_reference(s, seconds) for s in slots]
-    planners = [LocalPlanner(vehicle_id=i) for i in range(count)]
+    fixed = _static(slots) if static else []
+    shapes = tuple(shape_of(o.pos_ned_m, o.radius_m, o.height_m) for o in fixed)
+    planners = [LocalPlanner(vehicle_id=i, static_obstacles=shapes) for i in range(count)]
     for planner in planners[:1]:
         planner.solver.record = record > 0  # vehicle 0's QPs are replayed through the peers
     dt = 1.0 / CONTROL_HZ
@@ -235,13 +248,14 @@ def _run(count: int, seconds: float, record: int, batched: bool = True) -> dict:
         table = NeighbourTable.build(
             [NeighbourObservation(i, x[i, :3], x[i, 3:], published[i]) for i in range(count)],
             t, planners[0].mpc_params.dt_s, planners[0].mpc_params.horizon_steps)
-        fleet = FleetStep(planners, t, x[:, :3], x[:, 3:], refs, obs, table) if batched else None
+        fleet = (FleetStep(planners, t, x[:, :3], x[:, 3:], refs, obs, table,
+                           [fixed] * count if fixed else None) if batched else None)
         shared_w, shared_c = (time.perf_counter() - w0) / count, (time.thread_time() - c0) / count
         this_tick = this_tick_cpu = 0.0
         for i, planner in enumerate(planners):
             c0, w0 = time.thread_time(), time.perf_counter()
             plan = (fleet.plan(i) if fleet is not None
-                    else planner.step(t, x[i, :3], x[i, 3:], refs[i], obs, table))
+                    else planner.step(t, x[i, :3], x[i, 3:], refs[i], obs + fixed, table))
             w = time.perf_counter() - w0 + shared_w
             wall.append(w)
             cpu.append(time.thread_time() - c0 + shared_c)
@@ -339,6 +353,8 @@ def run(args: argparse.Namespace) -> int:
     main = _run(args.vehicles, args.seconds, args.peer_problems)
     hundred = _run(100, args.seconds_100, 0)
     single = _run(args.vehicles, args.seconds_single, 0, batched=False)
+    static = _run(args.vehicles, args.seconds_single, 0, static=True)
+    static_single = _run(args.vehicles, args.seconds_single, 0, batched=False, static=True)
     peers = _time_peers(main["recorded"], params)
     step = _stats_ms(main["wall"])
     report = {
@@ -366,6 +382,11 @@ def run(args: argparse.Namespace) -> int:
         "single_step_wall_ms": _stats_ms(single["wall"]),
         "single_step_cpu_ms": _stats_ms(single["cpu"]),
         "single_statuses": single["statuses"],
+        "static_step_cpu_ms": _stats_ms(static["cpu"]),
+        "static_step_wall_ms": _stats_ms(static["wall"]),
+        "static_statuses": static["statuses"],
+        "static_single_step_cpu_ms": _stats_ms(static_single["cpu"]),
+        "static_single_step_wall_ms": _stats_ms(static_single["wall"]),
         "peers": peers,
         "speedup_vs_cvxpy_rebuilt_p50": peers["cvxpy_rebuilt_ms"]["p50"] / step["p50"],
         "speedup_vs_cvxpy_dpp_p50": peers["cvxpy_dpp_ms"]["p50"] / step["p50"],

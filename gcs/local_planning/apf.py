@@ -142,8 +142,13 @@ class PotentialField:
             # V_dir = p − closest outside, closest − p inside: both unit·|dist to surface|.
             v_dir = unit * np.abs(length - r)[:, None]
             out += repulsion(v_dir, p.obstacle_intensity, p.obstacle_range_m, p.form).sum(axis=0)
-        cylinders = [shape_of(o.pos_ned_m, o.radius_m, o.height_m) for o in moving
-                     if o.height_m is not None]
+        cyl = [o for o in moving if o.height_m is not None]
+        if cyl:
+            # Horizontally ≥ range from the surface ⇒ ≥ range in 3D: exactly zero repulsion.
+            axis = np.array([o.pos_ned_m[:2] for o in cyl], float)
+            gap = np.hypot(*(pos[:2] - axis).T) - np.array([o.radius_m for o in cyl], float)
+            cyl = [o for o, g in zip(cyl, gap.tolist(), strict=True) if g < p.obstacle_range_m]
+        cylinders = [shape_of(o.pos_ned_m, o.radius_m, o.height_m) for o in cyl]
         return out + self.obstacle_term(pos, cylinders)
 
     def evaluate(self, pos_ned_m: np.ndarray, goal_ned_m: np.ndarray, moving: list,
