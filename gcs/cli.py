@@ -17,7 +17,8 @@ from gcs.errors import UserError
 COMMANDS: dict[str, tuple[str, str]] = {
     "check": ("gcs.config.command", "validate scenario files and print a summary of each"),
     "plan": ("gcs.commands.plan", "plan one vehicle's global path: JSON + 3D/top-view PNG"),
-    "fly": ("gcs.commands.fly", "fly a waypoint scenario without planners (JSON summary)"),
+    "fly": ("gcs.commands.fly", "fly a scenario: planned mission through workers, or straight "
+                                "legs (JSON summary)"),
     "monitor": ("gcs.commands.monitor", "live table of the vehicles on MAVLink links"),
     "plan-mission": ("gcs.commands.plan_mission", "plan + verify all vehicles' whole mission"),
     "worker": ("gcs.commands.worker", "local-planning worker (MPC + APF) for some vehicles"),

@@ -2,7 +2,9 @@
 
 Starts the simulated fleet (unless ``--no-sim``), opens the links, waits for every vehicle,
 runs preflight (rates, failsafe policy), flies the mission (take off, straight legs to the
-formation / waypoints, land on planned spots, disarm) and prints one JSON summary line. The
+formation / waypoints, land on planned spots, disarm) and prints one JSON summary line. A
+scenario with formations is flown as the planned mission instead (SIPP plan + MPC/APF worker
+processes over the swarm bus, ``gcs.workers``, docs/demo.md) unless ``--planner straight``. The
 first Ctrl-C stops the mission and holds the fleet; the second lands it on planned spots;
 SIGTERM does both at once. The simulated fleet is stopped by PID at the end, and gets SIGTERM
 from the kernel should this process die first.
@@ -50,6 +52,7 @@ from gcs.model.world import Bounds
 from gcs.runtime.operator import InterruptLatch, Operator, Press
 from gcs.runtime.supervisor import FleetLaunch, SimSupervisor
 from gcs.runtime.waypoints import WaypointMission
+from gcs.workers.planned_mission import DEFAULT_WORKERS, PLANNERS, PlannedMission, make_mission
 
 log = logging.getLogger("gcs.fly")
 
@@ -85,6 +88,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "set them (default: set for simulated vehicles, refuse with --no-sim)")
     p.add_argument("--autopilot", choices=["px4", "ardupilot"], default=None,
                    help="force the autopilot profile (default: from the HEARTBEAT)")
+    p.add_argument("--planner", choices=PLANNERS, default=None,
+                   help="planned: SIPP mission plan + MPC/APF workers (default when the "
+                        "scenario has formations, docs/demo.md); straight: in-step straight legs")
+    p.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
+                   help="local-planning worker processes of a planned mission (default "
+                        "%(default)s)")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
 
 
@@ -197,10 +206,12 @@ async def _fly(scenario: Scenario, args: argparse.Namespace, clock: SharedClock)
         report = await run_preflight(link, sysids, _policy(args), budgets=budgets)
         summary["preflight"] = report.lines()
         separation.start()
-        status, mission = await _run_with_operator(link, scenario, sysids)
+        status, mission = await _run_with_operator(link, scenario, sysids, args)
         summary["status"] = status
         summary["phases"] = [vars(p) for p in mission.result.phases]
         summary["landed"] = mission.result.landed or status == "interrupted"
+        if isinstance(mission, PlannedMission):
+            summary["planned"] = mission.report
     except (CommandError, WaitTimeout, MissionAborted) as exc:
         summary["error"] = str(exc)
     finally:
@@ -219,13 +230,14 @@ class MissionAborted(Exception):  # noqa: N818 (an outcome, caught below)
     """A mission vehicle went silent: the mission stops, the rest of the fleet lands."""
 
 
-async def _run_with_operator(link: GroundLink, scenario: Scenario,
-                             sysids: list[int]) -> tuple[str, WaypointMission]:
+async def _run_with_operator(link: GroundLink, scenario: Scenario, sysids: list[int],
+                             args: argparse.Namespace
+                             ) -> tuple[str, WaypointMission | PlannedMission]:
     """Run the mission. Ctrl-C once → hold, twice → land on planned spots; SIGTERM → both.
     A vehicle lost (or a failed command) → every vehicle still heard lands; status "failed"."""
     loop = asyncio.get_running_loop()
     operator = Operator(link, sysids, scenario.separation)
-    mission = WaypointMission(link, scenario, sysids, operator=operator)
+    mission = make_mission(link, scenario, sysids, operator, args.planner, args.workers)
     task = loop.create_task(mission.run())
     latch = InterruptLatch()
     land_now = asyncio.Event()

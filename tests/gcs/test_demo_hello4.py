@@ -1,0 +1,78 @@
+"""The headline chain on hello4, end to end, as a user runs it: ``gcs fly`` plans the mission
+(SIPP), starts real sim processes, the real link, a real Zenoh router on loopback and two
+``gcs worker`` processes (real OSQP MPC + APF), flies, lands — checked from its JSON summary
+and its tlog.
+
+No-collision criterion asserted (flown telemetry, every pair, every 50 ms sample):
+* physical: ``min_contact_ratio ≥ 1`` — horizontally ≥ 2 × vehicle radius (0.5 m, rotors do
+  not touch) or, closer than that, ≥ vertical_m (1.5 m) apart (downwash); strict, no tolerance;
+* the separation spec: ``min_separation_ratio ≥ 0.95`` — the planner's 0.8 m / 1.5 m rule with
+  a stated 5 % tolerance (4 cm horizontally) for tracking error;
+* clearance ≥ vehicle radius from every static obstacle, and from every moving obstacle at
+  the sample's time on the mission clock.
+
+Budget: < 90 s (about 45 s of real-time flight plus start-up).
+"""
+
+import json
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from gcs.config import load_scenario
+from tests.gcs.test_fly_cli import GCS, pid_gone, read_tlog, scenario_copy
+
+pytestmark = pytest.mark.integration
+
+SLOT_TOL_M = 0.3
+
+
+def test_hello4_planned_mission_through_workers_end_to_end(tmp_path):
+    path = scenario_copy(tmp_path, 80)
+    tlog = tmp_path / "demo.tlog"
+    t0 = time.monotonic()
+    done = subprocess.run([GCS, "fly", str(path), "--tlog", str(tlog)], capture_output=True,
+                          text=True, timeout=150, cwd=tmp_path)
+    wall = time.monotonic() - t0
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    assert summary["status"] == "ok"
+    assert summary["landed"] is True
+    assert summary["setpoints_refused"] == 0
+    planned = summary["planned"]
+    assert planned["plan"]["min_separation_ratio"] >= 1.0  # verified before flying
+    flight = planned["flight"]
+    assert flight["samples"] > 400  # 20 Hz over the whole flight
+    assert flight["min_contact_ratio"] >= 1.0
+    assert flight["min_separation_ratio"] >= 0.95
+    radius = 0.25
+    assert flight["min_static_clearance_m"] >= radius
+    assert flight["min_moving_clearance_m"] >= radius
+    # The workers flew it: most setpoints came from their MPC trajectories, few fallbacks.
+    assert planned["setpoints_from_workers"] > 0.5
+    stats = planned["worker_stats"]
+    assert len(stats) == 2
+    assert all(s["event"] == "stopped" for s in stats)
+    assert sum(s["fallbacks"] for s in stats) <= 0.05 * sum(s["plans"] for s in stats)
+    assert all(pid_gone(p) for p in [summary["sim_pid"], *planned["worker_pids"]])
+    assert wall < 90
+
+    # Every vehicle reached its slot and its waypoint (fixed assignment: vehicle k → k),
+    # landed below the waypoint set and is disarmed — from the tlog's telemetry.
+    sc = load_scenario(path)
+    slots = sc.formation("arch").slots_ned_m
+    waypoints = sc.waypoint_set("beyond").positions_ned_m
+    tracks, armed = read_tlog(tlog)
+    assert sorted(tracks) == list(sc.fleet.sysids)
+    for k, sysid in enumerate(sc.fleet.sysids):
+        track = tracks[sysid]
+        assert np.min(np.linalg.norm(track - slots[k], axis=1)) < SLOT_TOL_M
+        assert np.min(np.linalg.norm(track - waypoints[k], axis=1)) < SLOT_TOL_M
+        assert track[-1][2] > -0.15
+        np.testing.assert_allclose(track[-1][:2], waypoints[k][:2], atol=0.4)
+        assert armed[sysid] is False
+    errors = {p["name"]: p["max_error_m"] for p in summary["phases"] if p["max_error_m"]}
+    assert errors.keys() == {"arch", "beyond"}
+    assert max(errors.values()) < SLOT_TOL_M
