@@ -42,6 +42,11 @@ from gcs.link.preflight import DEFAULT_NEEDS
 from sim_vehicle.autopilot.mav import Codec, mavlink
 
 START_TIMEOUT_S = 60.0
+# The fleet epoch is set this far ahead, so every process has imported and bound its sockets
+# before t = 0 and all of them run the same wall-time window (a process waits for the epoch
+# before it builds its bank and prints its ready line).
+START_BASE_S = 2.0
+START_PER_PROCESS_S = 0.6
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -131,18 +136,21 @@ def _run_layout(vehicles: int, per_process: int, seconds: float, workdir: Path,
     procs: list[subprocess.Popen] = []
     stats_files: list[Path] = []
     try:
-        epoch = time.monotonic()
+        epoch = time.monotonic() + START_BASE_S + START_PER_PROCESS_S * math.ceil(
+            vehicles / per_process)
         for first in range(0, vehicles, per_process):
             stats = workdir / f"n{vehicles}-k{per_process}-{first}.json"
             stats_files.append(stats)
             procs.append(_start(first, min(per_process, vehicles - first), sink, seconds,
                                 stats, epoch, extra))
-        deadline = time.monotonic() + START_TIMEOUT_S
+        deadline = epoch + START_TIMEOUT_S
+        ready_after_epoch_s = 0.0
         for proc in procs:
             line = proc.stdout.readline() if time.monotonic() < deadline else ""
             if not line:
                 raise UserError(f"sim-vehicle process {proc.pid} did not start: "
                                 f"{proc.stderr.read().strip()[-300:]}")
+            ready_after_epoch_s = max(ready_after_epoch_s, time.monotonic() - epoch)
             for v in json.loads(line)["vehicles"]:
                 port = int(v["bind"].rsplit(":", 1)[1])
                 sink.command(port, v["sysid"], mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
@@ -167,6 +175,8 @@ def _run_layout(vehicles: int, per_process: int, seconds: float, workdir: Path,
         sink.close()
     out = _aggregate(vehicles, per_process, reports, sink, received_s)
     out["load_avg_1min_before_after"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
+    # Above ~1 s some processes started late, so the layout did not run as one window.
+    out["last_ready_after_epoch_s"] = round(ready_after_epoch_s, 2)
     return out
 
 
