@@ -160,8 +160,10 @@ class PlannedMission:
     async def _fly(self, bridge: Bridge, obstacles: ObstaclePublisher, pool: WorkerPool,
                    starting: asyncio.Future, tau0: float, tau_end: float) -> None:
         plan, sc, clock = self.plan, self.scenario, self.link.clock
-        takeoff = next(p for p in sc.mission.phases if p.kind is PhaseKind.TAKEOFF)
+        k_takeoff, takeoff = next((k, p) for k, p in enumerate(sc.mission.phases)
+                                  if p.kind is PhaseKind.TAKEOFF)
         start = time.monotonic()
+        log.info("phase %d: takeoff", k_takeoff)
         await self._takeoff(takeoff.height_m, {s: plan.trajectories[k].sample(tau0).pos_ned_m
                                                for k, s in enumerate(self.sysids)})
         self.result.phases.append(PlannedPhase("takeoff", None, time.monotonic() - start))
@@ -191,6 +193,8 @@ class PlannedMission:
                 continue
             phase = sc.mission.phases[leg.phase]
             start = time.monotonic()
+            await self._until(leg.t_start_s)
+            log.info("phase %d: %s %s", leg.phase, leg.kind, leg.target)
             await self._until(leg.t_end_s + phase.hold_s - 0.2)
             error = self._error_at(leg.t_end_s)
             self.result.phases.append(PlannedPhase(leg.kind, leg.target,
@@ -198,8 +202,10 @@ class PlannedMission:
         start = time.monotonic()
         await self._until(tau_end)
         bridge.release()
-        land = next((p for p in sc.mission.phases if p.kind is PhaseKind.LAND), None)
+        k_land, land = next(((k, p) for k, p in enumerate(sc.mission.phases)
+                             if p.kind is PhaseKind.LAND), (-1, None))
         if land is not None:
+            log.info("phase %d: land", k_land)
             if land.targets_ned_m is not None:
                 # The plan assigned the spots (Hungarian): land each on the one it flew above.
                 self.operator.landing_ne_m = {s: refs[s].sample(tau_end + self.offset_s)
