@@ -79,4 +79,5 @@ def test_trajectory_hermite_reproduces_a_cubic():
     for tq in np.linspace(0, 2, 17):
         sp = tr.sample(tq)
         assert np.allclose(sp.pos_ned_m, [tq**3, -(tq**2), 0.5 * tq], atol=1e-12)
-    assert tr.expired(2.01) and not tr.expired(1.99)
+    assert tr.expired(2.01)
+    assert not tr.expired(1.99)
