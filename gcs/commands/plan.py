@@ -1,9 +1,14 @@
-"""`gcs plan SCENARIO`: plan one vehicle's global path and write it as JSON and a plot.
+"""`gcs plan SCENARIO`: global plans as JSON and plots.
 
-The query is either explicit (``--start N,E,D --goal N,E,D``, local NED metres) or taken from
-the scenario with ``--vehicle I``: the start is vehicle I's take-off point (its spawn point
-if the mission has no take-off phase), the goal is row I of the first formation or waypoint
-set the mission flies to after take-off (no slot assignment here; ``--goal`` overrides it).
+Without a single-vehicle query (no ``--vehicle``, ``--start`` or ``--goal``) it plans the
+scenario's whole mission for every vehicle with the equal-level multi-UAV planner, exactly as
+``gcs plan-mission`` does (DIR/plans.json, DIR/verification.json, DIR/mission.png).
+
+With a query it plans one vehicle's path. The query is either explicit
+(``--start N,E,D --goal N,E,D``, local NED metres) or taken from the scenario with
+``--vehicle I``: the start is vehicle I's take-off point (its spawn point if the mission has
+no take-off phase), the goal is row I of the first formation or waypoint set the mission
+flies to after take-off (no slot assignment here; ``--goal`` overrides it).
 Clearance = separation.vehicle_radius_m + planning.margin_m; A*'s voxel = planning.voxel_m;
 the seed and time budget come from [planning] unless given.
 
@@ -40,7 +45,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, help="RNG seed (default: planning.seed)")
     parser.add_argument("--iterations", type=int, help="RRT*/M-RRT* iterations")
     parser.add_argument("--time-limit", type=float, dest="time_limit_s",
-                        help="planning time limit, s (default: planning.time_budget_s)")
+                        help="planning time limit, s (default: planning.time_budget_s); "
+                             "for a whole mission, the per-leg budget")
+
+
+def _is_single_vehicle(args: argparse.Namespace) -> bool:
+    return any(getattr(args, name) is not None for name in ("vehicle", "start", "goal"))
+
+
+def _run_mission(args: argparse.Namespace) -> int:
+    from gcs.commands import plan_mission
+
+    for option in ("planner", "iterations", "seed"):
+        if getattr(args, option) is not None:
+            raise UserError(f"--{option} applies to one vehicle's plan: give --vehicle I or "
+                            "--start/--goal (without them gcs plan plans the whole mission)")
+    mission_args = argparse.Namespace(
+        scenario=args.scenario, out=args.out, resolution_m=plan_mission.DEFAULT_RESOLUTION_M,
+        time_budget_s=args.time_limit_s, sample_dt_s=0.02)
+    return plan_mission.run(mission_args)
 
 
 def parse_point(option: str, text: str | None) -> np.ndarray:
@@ -107,6 +130,8 @@ def _jsonable(value):
 def run(args: argparse.Namespace) -> int:
     from gcs.global_planning.plot import plot_plan
 
+    if not _is_single_vehicle(args):
+        return _run_mission(args)
     scenario = load_scenario(args.scenario)
     name = canonical_name(args.planner or scenario.planning.planner)
     start, goal = build_query(args, scenario)

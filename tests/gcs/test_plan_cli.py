@@ -144,3 +144,26 @@ def test_no_path_within_budget_writes_json_and_exits_1(scenario, tmp_path):
     assert doc["status"] == "timeout"
     assert doc["cost_m"] is None
     assert doc["path_ned_m"] == []
+
+
+def test_plan_without_a_query_plans_the_whole_mission(tmp_path, capsys):
+    """`gcs plan SCENARIO --out DIR` = the multi-UAV mission plan (issue 5's command)."""
+    from pathlib import Path
+
+    hello4 = Path(__file__).parents[2] / "scenarios" / "hello4.toml"
+    rc = main(["plan", str(hello4), "--out", str(tmp_path)])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["status"] == "verified"
+    assert summary["verification"]["conflicts"] == 0
+    assert len(json.loads((tmp_path / "plans.json").read_text())["vehicles"]) == 4
+    assert json.loads((tmp_path / "verification.json").read_text())["chosen"]["ok"] is True
+    assert (tmp_path / "mission.png").exists()
+    assert not (tmp_path / "plan.json").exists()
+
+
+def test_single_vehicle_options_without_a_query_are_refused(scenario, tmp_path, capsys):
+    rc = main(["plan", str(scenario), "--planner", "astar", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "--planner applies to one vehicle's plan" in err
