@@ -97,11 +97,11 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         raise UserError(f"--vehicles: {unknown} are not sysids of {scenario.path}")
     plan = load_references(args.plan, ids)
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
     name = f"local-{ids[0]}-{ids[-1]}"
     bus = ZenohBus(BusConfig(fleet=scenario.name, mode=BusMode.CLIENT, connect=(args.connect,)))
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         print(json.dumps({"event": "loaded", "vehicles": ids}), flush=True)
         offset = _offset(args)
@@ -115,6 +115,8 @@ def run(args: argparse.Namespace) -> int:
         rejected = bus.stats().rejected
     finally:
         bus.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     walls = np.array(stats.plan_wall_s) if stats.plan_wall_s else np.zeros(1)
     print(json.dumps({"event": "stopped", "name": name, "vehicles": ids, "ticks": stats.ticks,
                       "plans": stats.plans, "fallbacks": stats.fallbacks,

@@ -8,7 +8,10 @@ Budget: < 10 s.
 
 from __future__ import annotations
 
+import io
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -227,3 +230,23 @@ def test_parse_ids():
     for bad in ("", "a", "0-2", "1,1", "3-x"):
         with pytest.raises(UserError, match="--vehicles"):
             parse_ids(bad)
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    (["--plan", "/nonexistent.npz", "--vehicles", "1-2"], "not a readable plan file"),
+    (["--vehicles", "1-9"], r"\[5, 6, 7, 8, 9\] are not sysids"),
+    (["--vehicles", "1", "--rate", "0"], r"--rate 0.0: must be in \(0, 100\] Hz"),
+    (["--vehicles", "1", "--connect", "tcp/bad"], "connect endpoint 'tcp/bad' is not"),
+])
+def test_gcs_worker_bad_input_is_one_line(tmp_path, capsys, monkeypatch, extra, message):
+    from gcs.cli import main
+
+    plan = tmp_path / "plan.npz"
+    save_references(plan, {1: Trajectory.hold(0.0, np.zeros(3), 10.0)})
+    monkeypatch.setattr("sys.stdin", io.StringIO('{"offset_s": 0}\n'))
+    scenario = str(Path(__file__).resolve().parents[2] / "scenarios" / "hello4.toml")
+    args = ["worker", scenario, "--plan", str(plan), *extra]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert re.search(message, err)
