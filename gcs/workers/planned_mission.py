@@ -122,29 +122,33 @@ class PlannedMission:
         if self.plan.status is not MissionStatus.VERIFIED:
             raise PlannedMissionError(f"{self.scenario.path}: the mission plan is "
                                       f"{self.plan.status.value}; not flying it")
+        tau0, tau_end = self._window()
         endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
         bus = ZenohBus(BusConfig(fleet=self.scenario.name, mode=BusMode.ROUTER,
                                  listen=(endpoint,)))
-        bridge = Bridge(self.link, bus, self.sysids)
-        obstacles = ObstaclePublisher(bus, self.scenario.world.moving, self.link.clock)
-        with tempfile.TemporaryDirectory(prefix="gcs-plan-") as tmp:
-            plan_path = Path(tmp) / "plan.npz"
-            tau0, tau_end = self._window()
-            save_references(plan_path, {s: window(self.plan.trajectories[k], tau0, tau_end)
-                                        for k, s in enumerate(self.sysids)})
-            pool = WorkerPool(self.scenario.path, plan_path,
-                              split_ids(self.sysids, self.n_workers), endpoint, self.rate_hz,
-                              self.link.clock.speedup)
-            try:
-                bridge.start()
+        try:
+            bridge = Bridge(self.link, bus, self.sysids)
+            obstacles = ObstaclePublisher(bus, self.scenario.world.moving, self.link.clock)
+            with tempfile.TemporaryDirectory(prefix="gcs-plan-") as tmp:
+                plan_path = Path(tmp) / "plan.npz"
+                save_references(plan_path, {s: window(self.plan.trajectories[k], tau0, tau_end)
+                                            for k, s in enumerate(self.sysids)})
+                pool = WorkerPool(self.scenario.path, plan_path,
+                                  split_ids(self.sysids, self.n_workers), endpoint,
+                                  self.rate_hz, self.link.clock.speedup)
                 starting = asyncio.get_running_loop().run_in_executor(None, pool.start)
-                await self._fly(bridge, obstacles, pool, starting, tau0, tau_end)
-            finally:
-                await obstacles.stop()
-                await bridge.stop()
-                self.report["worker_stats"] = await asyncio.to_thread(pool.stop)
-                bus.close()
-                self._finish_report(bridge)
+                try:
+                    bridge.start()
+                    await self._fly(bridge, obstacles, pool, starting, tau0, tau_end)
+                finally:
+                    # Never stop a pool while it is still starting (Ctrl-C in the takeoff).
+                    await asyncio.gather(starting, return_exceptions=True)
+                    await obstacles.stop()
+                    await bridge.stop()
+                    self.report["worker_stats"] = await asyncio.to_thread(pool.stop)
+                    self._finish_report(bridge)
+        finally:
+            bus.close()
         return self.result
 
     def _window(self) -> tuple[float, float]:
