@@ -11,9 +11,9 @@ discovered and through preflight):
    plan's position at the end of its climb τ₀;
 3. starts the mission clock: plan time τ is shared time τ + offset. It hands the offset to
    the workers (their stdin), gives the bridge each vehicle's global reference (the plan from
-   τ₀, shifted; before it starts the vehicles hold its first point) and starts the moving
-   obstacles on that clock — the plan avoided them at plan times, so their scripted time is
-   plan time; before the mission clock starts they are not published;
+   τ₀ to the handover, shifted; before it starts the vehicles hold its first point) and starts
+   the moving obstacles on that clock — the plan avoided them at plan times, so their scripted
+   time is plan time; before the mission clock starts they are not published;
 4. flies: the bridge streams each vehicle's worker trajectory (fresh), else its global
    reference; it waits out every formation / waypoint leg and its hold, and measures how far
    each vehicle is from its target at the end of the hold;
@@ -181,7 +181,8 @@ class PlannedMission:
         self.report["worker_pids"] = pool.pids
         # The mission clock.
         self.offset_s = clock.now_s() + LEAD_S - tau0
-        refs = {s: shifted(window(plan.trajectories[k], tau0), self.offset_s)
+        # Cut at the handover: after it the stream holds each vehicle until the landing.
+        refs = {s: shifted(window(plan.trajectories[k], tau0, tau_end), self.offset_s)
                 for k, s in enumerate(self.sysids)}
         bridge.guide(refs)
         obstacles.offset_s = self.offset_s
