@@ -3,83 +3,37 @@
 Every vehicle runs in its own process (started and stopped by PID in the ``vehicle`` fixture),
 bound to a kernel-chosen port and sending to the client's ephemeral port. Long flights run at
 --speedup > 1; the main arm/takeoff/offboard/land flight runs in real time.
-Budget: about 45 s wall for this file on a 2-core machine.
+Budget: about 35 s wall for this file on a 2-core machine.
 """
+
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import random
-import signal
 import socket
 import struct
 import time
 
 import pytest
-from pymavlink import mavutil
+from sim_integration_helpers import (
+    ACCEPTED,
+    ARMED,
+    HOLD,
+    LAND,
+    NAN,
+    OFFBOARD,
+    POSCTL,
+    REJECTED,
+    connect,
+    custom_mode,
+    mavlink,
+    near,
+    offboard_hover,
+    stream,
+)
 
 pytestmark = pytest.mark.integration
-
-mavlink = mavutil.mavlink
-NAN = math.nan
-
-ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
-REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-OFFBOARD = 6 << 16
-POSCTL = 3 << 16
-HOLD = (4 << 16) | (3 << 24)
-LAND = (4 << 16) | (6 << 24)
-ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-
-
-def connect(vehicle, client, *args: str):
-    c = client()
-    vp = vehicle("--bind-port", "0", "--peer-port", str(c.port), *args)
-    hb = c.heartbeat()
-    assert hb is not None, "no HEARTBEAT from the vehicle"
-    return c, vp, hb.get_srcSystem()
-
-
-def stream(c, sysid: int, target, until, timeout: float, period: float = 0.05):
-    """Send a position setpoint every ``period`` s (wall) until ``until(lpn)`` or timeout.
-
-    Returns the last LOCAL_POSITION_NED (None if none came)."""
-    deadline = time.monotonic() + timeout
-    last = None
-    next_send = 0.0
-    while time.monotonic() < deadline:
-        now = time.monotonic()
-        if now >= next_send:
-            if target is not None:
-                c.setpoint(sysid, *target)
-            next_send = now + period
-        msg = c.recv("LOCAL_POSITION_NED", timeout=0.02, cond=lambda m: m.get_srcSystem() == sysid)
-        if msg is not None:
-            last = msg
-            if until(msg):
-                return msg
-    return last
-
-
-def near(target, tol: float):
-    return lambda m: math.dist((m.x, m.y, m.z), target) < tol and math.hypot(m.vx, m.vy, m.vz) < 0.1
-
-
-def custom_mode(c, sysid: int, mode: int, timeout: float = 3.0):
-    return c.recv("HEARTBEAT", timeout, lambda m: m.get_srcSystem() == sysid
-                  and m.custom_mode == mode)
-
-
-def offboard_hover(c, sysid: int, target, timeout: float) -> None:
-    """Stream ``target``, switch to OFFBOARD, arm, and wait until the vehicle holds it."""
-    c.setpoint(sysid, *target)
-    assert c.command(sysid, mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0) == ACCEPTED
-    assert c.command(sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
-    got = stream(c, sysid, target, near(target, 0.1), timeout)
-    assert got is not None, f"no position while flying to {target}"
-    assert near(target, 0.1)(got), f"did not reach {target}: {got}"
 
 
 def test_heartbeat_content_and_rate(vehicle, client):
@@ -381,176 +335,3 @@ def test_own_origin_reports_in_the_vehicle_frame(vehicle, client):
     gpi = c.recv("GLOBAL_POSITION_INT", 2)
     assert gpi.lat - origin.latitude == pytest.approx(1.0 / 6_371_000 * 180 / math.pi * 1e7,
                                                       abs=3)
-
-
-def test_instances_12_and_52_use_their_own_ports(vehicle, client):
-    a = vehicle("--instance", "12")
-    b = vehicle("--instance", "52")
-    assert a.ready["vehicles"][0]["bind"] == "127.0.0.1:30012"
-    assert a.ready["vehicles"][0]["peers"] == ["127.0.0.1:20012"]
-    assert b.ready["vehicles"][0]["bind"] == "127.0.0.1:30052"
-    for port, sysid in ((20012, 13), (20052, 53)):
-        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250)
-        try:
-            beats = [conn.recv_match(type="HEARTBEAT", blocking=True, timeout=3) for _ in range(2)]
-            assert all(hb is not None and hb.get_srcSystem() == sysid for hb in beats)
-            conn.mav.command_long_send(sysid, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1,
-                                       0, 0, 0, 0, 0, 0)
-            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
-            assert ack.get_srcSystem() == sysid
-            assert ack.result == ACCEPTED
-        finally:
-            conn.close()
-
-
-def test_port_clash_is_a_clear_startup_error(vehicle, spawn):
-    first = vehicle("--bind-port", "0", "--peer-port", "9")
-    port = first.bind_port()
-    proc = spawn(["--bind-port", str(port), "--peer-port", "9"])
-    _, err = proc.communicate(timeout=20)
-    assert proc.returncode == 2
-    assert f"UDP port {port}" in err
-    assert "already in use" in err
-    assert "Traceback" not in err
-
-
-def test_batched_process_vehicles_answer_on_their_own_ports(vehicle, client):
-    clients = [client() for _ in range(3)]
-    args = ["--instance", "20", "--count", "3", "--speedup", "2"]
-    for k, c in enumerate(clients):
-        args += ["--bind-port", "0", "--peer-port", str(c.port), "--home-ned", f"0,{4 * k},0"]
-    vp = vehicle(*args)
-    assert len({v["bind"] for v in vp.ready["vehicles"]}) == 3
-    for k, c in enumerate(clients):
-        for _ in range(2):
-            hb = c.heartbeat()
-            assert hb.get_srcSystem() == 21 + k
-        pos = c.position(21 + k)
-        assert (pos.x, pos.y, pos.z) == pytest.approx((0.0, 4.0 * k, 0.0), abs=1e-3)
-    c1 = clients[1]
-    assert c1.command(22, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
-    assert c1.command(22, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN) == ACCEPTED
-    assert c1.recv("LOCAL_POSITION_NED", 5, lambda m: m.z < -2.0) is not None
-    for k in (0, 2):
-        hb = clients[k].heartbeat(21 + k)
-        assert not hb.base_mode & ARMED
-        assert clients[k].position(21 + k).z == pytest.approx(0.0, abs=1e-3)
-    # A command for sysid 22 sent to vehicle 21's port is ignored by 21 and not seen by 22.
-    c0 = clients[0]
-    c0.mav.command_long_send(22, 1, mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)
-    assert c0.recv("COMMAND_ACK", 1.0) is None
-    assert c1.heartbeat(22).custom_mode == HOLD
-
-
-def test_shared_epoch_gives_one_clock_across_processes(vehicle, client):
-    epoch = time.monotonic() - 5.0
-    ca, cb = client(), client()
-    vehicle("--bind-port", "0", "--peer-port", str(ca.port), "--epoch", repr(epoch),
-            "--speedup", "1.5")
-    vehicle("--bind-port", "0", "--peer-port", str(cb.port), "--epoch", repr(epoch),
-            "--speedup", "1.5", "--instance", "1")
-    assert ca.heartbeat(1) is not None  # the clients learn where the vehicles are
-    assert cb.heartbeat(2) is not None
-    for k, (c, sysid) in enumerate(((ca, 1), (cb, 2), (ca, 1), (cb, 2))):
-        # A TIMESYNC request is answered with the vehicle's clock at reception, which lies
-        # between our send and our receive: on the shared clock, 1.5 x (wall - epoch).
-        sent = time.monotonic()
-        c.mav.timesync_send(0, 1000 + k)
-        reply = c.recv("TIMESYNC", 3, lambda m, k=k: m.ts1 == 1000 + k)
-        got = time.monotonic()
-        assert reply is not None
-        assert 1.5 * (sent - epoch) - 1e-3 <= reply.tc1 * 1e-9 <= 1.5 * (got - epoch) + 1e-3
-        # Telemetry is stamped with the simulated time the bank reached: never ahead of it.
-        m = c.position(sysid)
-        assert m.time_boot_ms / 1000.0 <= 1.5 * (time.monotonic() - epoch) + 1e-3
-
-
-def _free_block(n: int, start: int) -> int:
-    """First of n consecutive free loopback UDP ports at or above ``start``."""
-    for base in range(start, start + 9000, 97):
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise AssertionError("no free block of UDP ports")
-
-
-def _children(pid: int) -> list[int]:
-    out = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    fields = f.read().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid:
-                out.append(int(entry))
-    return out
-
-
-def test_sim_fleet_starts_n_vehicles_and_stops_them_all(spawn):
-    bind_base = _free_block(4, 41000)
-    peer_base = _free_block(4, 51000)
-    proc = spawn(["--count", "4", "--per-process", "2", "--speedup", "2", "--",
-                  "--api-bind-base", str(bind_base), "--api-peer-base", str(peer_base)],
-                 module="sim_vehicle.fleet")
-    ready = [json.loads(proc.stdout.readline()) for _ in range(4)]
-    assert [v["sysid"] for v in ready] == [1, 2, 3, 4]
-    assert {v["bind"] for v in ready} == {f"127.0.0.1:{bind_base + k}" for k in range(4)}
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{peer_base + 3}")
-    try:
-        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=3)
-    finally:
-        conn.close()
-    assert hb is not None
-    assert hb.get_srcSystem() == 4
-    children = _children(proc.pid)
-    assert len(children) == 2
-    os.kill(proc.pid, signal.SIGTERM)
-    assert proc.wait(15) == 0
-    for pid in children:
-        with pytest.raises(ProcessLookupError):
-            os.kill(pid, 0)
-
-
-def test_example_client_flies_its_square(vehicle, client, spawn):
-    from pathlib import Path
-
-    port = _free_block(1, 45000)
-    vehicle("--bind-port", "0", "--peer-port", str(port), "--speedup", "2")
-    example = Path(__file__).parents[2] / "examples" / "offboard_position_ned.py"
-    proc = spawn([str(example), "--connect", f"udpin:127.0.0.1:{port}", "--side", "3"],
-                 module=None)
-    out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 0, out + err
-    assert out.count("reached") == 5
-    assert "landed and disarmed" in out
-
-
-def test_command_int_timesync_ping_and_an_extra_gcs_peer(vehicle, client):
-    gcs = client(source_system=254)
-    c, _, sysid = connect(vehicle, client, "--gcs", f"udpout:127.0.0.1:{gcs.port}")
-    assert gcs.heartbeat() is not None  # the --gcs peer gets the telemetry too
-    assert gcs.position(sysid) is not None
-    c.drain()
-    c.mav.command_int_send(sysid, 1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_DO_SET_MODE, 0,
-                           0, 1, 3, 0, 0, 0, 0, 0)
-    ack = c.recv("COMMAND_ACK", 2, lambda m: m.command == mavlink.MAV_CMD_DO_SET_MODE)
-    assert ack.result == ACCEPTED
-    assert custom_mode(c, sysid, POSCTL) is not None
-    c.mav.timesync_send(0, 123456789)
-    reply = c.recv("TIMESYNC", 2, lambda m: m.ts1 == 123456789)
-    assert reply is not None
-    assert reply.tc1 > 0
-    c.mav.ping_send(777, 5, 0, 0)
-    pong = c.recv("PING", 2, lambda m: m.seq == 5)
-    assert (pong.time_usec, pong.target_system) == (777, 255)
