@@ -13,6 +13,14 @@ the ground station read it), not at this machine's clock: a worker on another ma
 epoch. Every state and obstacle is carried to ``t`` at its own velocity (they are at most one
 telemetry period old), so all vehicles of a tick are planned from one instant.
 
+Batching. All vehicles of a tick are planned by one :func:`gcs.local_planning.fleet.plan_many`
+call (the planes of every vehicle built in one vectorised pass; the same plans as
+``LocalPlanner.step`` per vehicle, which ``batched=False`` keeps as the oracle and peer).
+
+Static obstacles. Vertical cylinders and spheres become still obstacle observations: they get
+MPC planes and their APF repulsion from those observations. Only the other shapes (boxes) are
+given to each planner's potential field, so no static shape repels twice.
+
 :class:`LocalWorker` is pure (no I/O, no clock); :func:`run_worker` wires it to a bus.
 """
 
@@ -28,6 +36,7 @@ import numpy as np
 
 from gcs.bus import SwarmBus
 from gcs.local_planning.blend import LocalPlanner
+from gcs.local_planning.fleet import plan_many
 from gcs.local_planning.mpc import LocalPlan
 from gcs.local_planning.params import ApfParams, MpcParams
 from gcs.local_planning.planes import NeighbourObservation, NeighbourTable, ObstacleObservation
@@ -57,12 +66,20 @@ class LocalWorker:
 
     def __init__(self, references: dict[int, Trajectory], spec: SeparationSpec,
                  static_obstacles: tuple[Shape, ...] = (), mpc: MpcParams | None = None,
-                 apf: ApfParams | None = None) -> None:
+                 apf: ApfParams | None = None, batched: bool = True) -> None:
+        """``batched=False`` plans each vehicle with its own ``LocalPlanner.step`` (the same
+        plans; kept as the batched path's oracle and benchmark peer)."""
         self.vehicle_ids = sorted(references)
         self.references = dict(references)
         self.mpc_params = mpc or MpcParams()
-        self.planners = {v: LocalPlanner(self.mpc_params, apf, spec, static_obstacles, v)
+        self.batched = batched
+        # Cylinders and spheres repel through their observations (below); the field keeps
+        # only the shapes that have none, so each static shape is counted once.
+        field_only = tuple(s for s in static_obstacles if not isinstance(s, Cylinder | Sphere))
+        self.planners = {v: LocalPlanner(self.mpc_params, apf, spec, field_only, v)
                          for v in self.vehicle_ids}
+        # Wide enough for the planes and for the field (range from the surface ≥ this gap).
+        self._near_m = max(self.mpc_params.plane_range_m, (apf or ApfParams()).obstacle_range_m)
         self._static = static_observations(static_obstacles)
         self._static_xy = np.array([o.pos_ned_m[:2] for o in self._static]).reshape(-1, 2)
         self._static_r = np.array([o.radius_m for o in self._static])
@@ -115,14 +132,23 @@ class LocalWorker:
         obstacles = [ObstacleObservation(o.pos_ned_m + o.vel_ned_m_s * (t - o.t_s),
                                          o.vel_ned_m_s, o.radius_m, o.height_m)
                      for o in obstacles_now.values() if t - o.t_s <= OBSTACLE_STALE_S]
+        planned = [v for v in self.vehicle_ids if v in fresh and v in self.references
+                   and self.references[v].t_start_s <= t <= self.references[v].t_end_s]
         out: dict[int, LocalPlan] = {}
+        if not planned:
+            return out
         start = time.perf_counter()
-        for v in self.vehicle_ids:
-            ref = self.references.get(v)
-            if v not in fresh or ref is None or not ref.t_start_s <= t <= ref.t_end_s:
-                continue
-            near = obstacles + self._static_near(pos[v])
-            plan = self.planners[v].step(t, pos[v], fresh[v].vel_ned_m_s, ref, near, table)
+        if self.batched:
+            plans = plan_many([self.planners[v] for v in planned], t,
+                              np.array([pos[v] for v in planned]),
+                              np.array([fresh[v].vel_ned_m_s for v in planned]),
+                              [self.references[v] for v in planned], obstacles, table,
+                              [self._static_near(pos[v]) for v in planned])
+        else:
+            plans = [self.planners[v].step(t, pos[v], fresh[v].vel_ned_m_s, self.references[v],
+                                           obstacles + self._static_near(pos[v]), table)
+                     for v in planned]
+        for v, plan in zip(planned, plans, strict=True):
             self.stats.plans += 1
             if plan.status.is_fallback:
                 # Braking off the plan would break the global plan's separation from the
@@ -132,17 +158,16 @@ class LocalWorker:
                 continue
             out[v] = plan
             self.published[v] = plan.trajectory
-        if out:
-            self.stats.plan_wall_s.append(time.perf_counter() - start)
+        self.stats.plan_wall_s.append(time.perf_counter() - start)
         return out
 
     def _static_near(self, pos_ned_m: np.ndarray) -> list[ObstacleObservation]:
-        """Static cylinders / spheres within the MPC's plane range (horizontally) of a vehicle:
-        they get planes too (zero velocity), not only the field's repulsion."""
+        """Static cylinders / spheres within the plane / field range (horizontally) of a
+        vehicle: their planes (zero velocity) and their only APF repulsion."""
         if not self._static:
             return []
         gap = np.hypot(*(self._static_xy - pos_ned_m[:2]).T) - self._static_r
-        return [self._static[i] for i in np.nonzero(gap < self.mpc_params.plane_range_m)[0]]
+        return [self._static[i] for i in np.nonzero(gap < self._near_m)[0]]
 
     def _published(self, vehicle_id: int, t_s: float) -> Trajectory | None:
         traj = self.published.get(vehicle_id)

@@ -1,6 +1,7 @@
 """gcs.workers pure logic: the guided reference's fallbacks, the local worker (reference span,
-staleness, ownership, static planes, braking fallbacks withheld, a head-on pair kept apart in
-closed loop over an in-memory swarm bus), plan files and windows, the flight report against
+staleness, ownership, static planes, braking fallbacks withheld, the batched tick against the
+per-vehicle one, static shapes repelling once, a head-on pair kept apart in closed loop over an
+in-memory swarm bus), plan files and windows, the flight report against
 brute force, the obstacles' clock, id splitting.
 
 Budget: < 10 s.
@@ -21,9 +22,11 @@ from hypothesis import strategies as st
 from gcs.bus import MemoryBus, MemoryNetwork
 from gcs.commands.worker import parse_ids
 from gcs.errors import UserError
+from gcs.local_planning.apf import PotentialField
 from gcs.local_planning.model import DoubleIntegrator
-from gcs.local_planning.params import MpcParams
-from gcs.model.geometry import Cylinder
+from gcs.local_planning.params import ApfParams, MpcParams
+from gcs.model.geometry import Box, Cylinder, Sphere
+from gcs.model.obstacle import ObstacleState
 from gcs.model.separation import SeparationSpec
 from gcs.model.trajectory import Trajectory
 from gcs.model.vehicle import VehicleState
@@ -129,6 +132,63 @@ def test_static_cylinders_get_planes_and_braking_fallbacks_are_withheld():
     w.on_state(_state(1, 4.1, [np.nan, 0, -2], [1, 0, 0]))  # a state the MPC cannot use
     assert w.tick() == {}  # the braking fallback is not published
     assert w.stats.fallbacks == 1
+
+
+def test_batched_tick_publishes_the_per_vehicle_trajectories():
+    """Four vehicles in two close rows past a tree, a sphere, a box and a moving ball, in
+    closed loop: every tick the batched worker publishes, for the same vehicles, the
+    trajectories the per-vehicle worker (``LocalPlanner.step`` each) does."""
+    refs = {v: _line([0, 1.1 * v, -3 - 0.3 * (v % 2)], [8, 1.1 * v, -3 - 0.3 * (v % 2)], 0.0, 8.0)
+            for v in range(4)}
+    shapes = (Cylinder(np.array([3.0, 0.6]), 0.4, z_top_ned_m=-8.0, z_bottom_ned_m=0.0),
+              Sphere(np.array([5.0, 2.7, -3.2]), 0.5),
+              Box(np.array([6.5, -1.5, -5.0]), np.array([7.5, -0.4, 0.0])))
+    workers = [LocalWorker(refs, SPEC, shapes, batched=b) for b in (True, False)]
+    model = DoubleIntegrator(0.1)
+    x = {v: np.r_[ref.pos_ned_m[0] + [0, 0.05 * v, 0], ref.vel_ned_m_s[0]]
+         for v, ref in refs.items()}
+    x[4] = np.r_[3.0, 6.0, -3.0, 0.0, 0.0, 0.0]  # another worker's vehicle: a neighbour only
+    planned = 0
+    for i in range(50):
+        t = round(i * 0.1, 10)
+        ball = ObstacleState("ball", t, np.array([6.0 - 0.6 * t, 1.6, -3.0]),
+                             np.array([-0.6, 0.0, 0.0]), 0.35)
+        plans = []
+        for w in workers:
+            for v, xv in x.items():
+                w.on_state(_state(v, t, xv[:3], xv[3:]))
+            w.on_obstacle(ball)
+            plans.append(w.tick())
+        batched, single = plans
+        assert list(batched) == list(single)
+        for v in single:
+            for field in ("t_s", "pos_ned_m", "vel_ned_m_s", "acc_ned_m_s2"):
+                np.testing.assert_allclose(getattr(batched[v].trajectory, field),
+                                           getattr(single[v].trajectory, field), atol=1e-6)
+            x[v] = model.rollout(x[v], single[v].trajectory.acc_ned_m_s2[:1])[1]
+        planned += len(single)
+    assert planned == 4 * 50
+    assert workers[0].stats.plans == workers[1].stats.plans == 200
+    assert workers[0].stats.fallbacks == workers[1].stats.fallbacks == 0
+
+
+@pytest.mark.parametrize("batched", [True, False])
+@pytest.mark.parametrize("shape", [
+    Cylinder(np.array([5.0, 0.0]), 0.5, z_top_ned_m=-10.0, z_bottom_ned_m=0.0),
+    Sphere(np.array([5.0, 0.0, -2.0]), 0.5),
+    Box(np.array([4.5, -0.5, -10.0]), np.array([5.5, 0.5, 0.0])),
+], ids=["cylinder", "sphere", "box"])
+def test_a_static_shape_repels_once(shape, batched):
+    """The field's obstacle term at the vehicle equals one shape's repulsion (oracle: the
+    field of that shape alone), not twice it (the shape as field + as observation)."""
+    pos = np.array([5.0, 1.1, -2.0])  # 0.6 m from each shape's surface, inside the 1 m range
+    w = LocalWorker({1: _line([0, 1.1, -2], [10, 1.1, -2], 0.0, 10.0)}, SPEC, (shape,),
+                    batched=batched)
+    w.on_state(_state(1, 5.0, pos, [1.0, 0, 0]))
+    assert 1 in w.tick()
+    once = PotentialField(ApfParams()).obstacle_term(pos, [shape])
+    assert once[1] > 0.1  # the oracle pushes away (+y), so twice it would differ
+    np.testing.assert_allclose(w.planners[1].last_field.obstacle, once, rtol=1e-9, atol=1e-12)
 
 
 def test_two_workers_keep_a_head_on_pair_separated_in_closed_loop():
