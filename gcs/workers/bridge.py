@@ -5,14 +5,20 @@ Out: every ``period`` (default 20 Hz of shared time) each vehicle's latest telem
 positions are recorded (:class:`FlightRecord`) for the flown-separation report.
 
 In: a worker's trajectory for vehicle ``id`` goes into that vehicle's
-:class:`GuidedReference`, which the link's setpoint stream samples at send time:
+:class:`GuidedReference`, which the link's setpoint stream samples at send time. Which
+trajectory every vehicle flies is decided for the whole fleet at once (:class:`FleetGuidance`):
 
-* the worker's newest trajectory, while it is *fresh* (planned at most ``stale_s`` before the
-  send time and not past its end);
-* else the vehicle's global reference (the verified mission plan) — a worker that stops or
-  falls behind hands the vehicle back to the plan, not to a stale prediction;
-* else (the global reference has ended too) it reports itself expired and the stream holds
-  the vehicle where it is (the stream's rule). A later fresh trajectory re-installs it.
+* **local** — while every vehicle's newest worker trajectory is *fresh* (planned at most
+  ``stale_s`` before the send time and not past its end), each flies its own;
+* **global** — as soon as one vehicle's is stale or missing, *all* fly the verified mission
+  plan: the plan is conflict-free only when every vehicle flies it, so a vehicle falling back
+  alone beside neighbours on deviated MPC trajectories is not safe. The fleet returns to the
+  local trajectories only after all of them have been fresh for ``holdoff_s`` in a row;
+* **hold** — on the plan, a vehicle whose plan has ended reports itself expired and the
+  stream holds it where it is (the stream's rule). A later fresh trajectory re-installs it.
+
+The MPC tracks the plan to a few centimetres, so a switch is a small step; the largest one is
+recorded (``max_switch_step_m``) with the number of fallbacks and the time on the plan.
 """
 
 from __future__ import annotations
@@ -42,27 +48,124 @@ class Source:
     GLOBAL = "global"
 
 
-class GuidedReference:
-    """A link ``Reference`` (``expired``/``sample``): local trajectory, else global, else hold."""
+HOLDOFF_S = 1.0  # shared seconds every trajectory must stay fresh before the fleet leaves the plan
 
-    def __init__(self, global_ref: Trajectory, stale_s: float = STALE_S) -> None:
-        self.global_ref = global_ref
-        self.stale_s = stale_s
-        self.local: Trajectory | None = None  # replaced atomically by the bus thread
-        self.samples = {Source.LOCAL: 0, Source.GLOBAL: 0}
 
-    def _fresh_local(self, t_s: float) -> Trajectory | None:
-        local = self.local
+@dataclass
+class FleetStats:
+    """How the fleet was guided (shared-clock seconds, metres)."""
+
+    fallbacks: int = 0  # switches of the whole fleet from the local trajectories to the plan
+    returns: int = 0  # switches back to the local trajectories after a fallback
+    on_plan_s: float = 0.0  # time on the plan after the first local period, until the plan ends
+    max_switch_step_m: float = 0.0  # largest local ↔ plan setpoint distance at a switch
+
+    def summary(self) -> dict:
+        return {"fallbacks": self.fallbacks, "returns": self.returns,
+                "on_plan_s": round(self.on_plan_s, 2),
+                "max_switch_step_m": round(self.max_switch_step_m, 3)}
+
+
+class FleetGuidance:
+    """The fleet-wide choice between the local trajectories and the plan, with hysteresis.
+
+    ``update(t_s)`` decides once per send time (vehicles the stream sends together share one
+    ``t_s``) and again at that time only if a trajectory arrived since — an arrival only makes
+    trajectories fresher, so with a hold-off it never switches the fleet within one send.
+    The decision is a function of the send time, so vehicles sent at different instants of a
+    period all switch within that period. Every member's :class:`GuidedReference` asks it.
+    It starts on the plan."""
+
+    def __init__(self, stale_s: float = STALE_S, holdoff_s: float = HOLDOFF_S) -> None:
+        self.stale_s, self.holdoff_s = stale_s, holdoff_s
+        self.members: list[GuidedReference] = []
+        self.mode = Source.GLOBAL
+        self.stats = FleetStats()
+        self._t_s = -math.inf  # send time of the last decision
+        self._fresh_since_s: float | None = None  # every member fresh since (on the plan)
+        self._been_local = False
+        self._plan_end_s = -math.inf
+        self.arrived = False  # set by a member's new trajectory (any thread), read by update
+
+    def join(self, guided: GuidedReference) -> None:
+        self.members.append(guided)
+        self._plan_end_s = max(self._plan_end_s, guided.global_ref.t_end_s)
+
+    def fresh(self, guided: GuidedReference, t_s: float) -> Trajectory | None:
+        """``guided``'s newest local trajectory if it is fresh at ``t_s``, else None."""
+        local = guided.local
         if local is None or local.expired(t_s) or t_s - local.t_start_s > self.stale_s:
             return None
         return local
 
+    def update(self, t_s: float) -> str:
+        """The fleet's source (:class:`Source`) at send time ``t_s``."""
+        if t_s == self._t_s and not self.arrived:
+            return self.mode
+        self.arrived = False  # before reading the trajectories: a later arrival sets it again
+        if self.mode == Source.GLOBAL and self._been_local and self._t_s < self._plan_end_s:
+            self.stats.on_plan_s += max(0.0, min(t_s, self._plan_end_s) - self._t_s)
+        self._t_s = t_s
+        all_fresh = all(self.fresh(g, t_s) is not None for g in self.members)
+        if self.mode == Source.LOCAL:
+            if not all_fresh:
+                self._switch(Source.GLOBAL, t_s)
+                if t_s < self._plan_end_s:
+                    self.stats.fallbacks += 1
+        elif not all_fresh or not self.members:
+            self._fresh_since_s = None
+        elif self._fresh_since_s is None:
+            self._fresh_since_s = t_s
+        if (self.mode == Source.GLOBAL and self._fresh_since_s is not None
+                and t_s - self._fresh_since_s >= self.holdoff_s):
+            if self._been_local:
+                self.stats.returns += 1
+            self._switch(Source.LOCAL, t_s)
+            self._been_local = True
+        return self.mode
+
+    def _switch(self, mode: str, t_s: float) -> None:
+        self.mode, self._fresh_since_s = mode, None
+        for g in self.members:
+            if g.local is not None and not g.global_ref.expired(t_s):
+                step = float(np.linalg.norm(g.local.sample(t_s).pos_ned_m
+                                            - g.global_ref.sample(t_s).pos_ned_m))
+                self.stats.max_switch_step_m = max(self.stats.max_switch_step_m, step)
+
+
+class GuidedReference:
+    """A link ``Reference`` (``expired``/``sample``): the local trajectory while the fleet is
+    on local trajectories, else the global one, else (the plan ended) hold.
+
+    Without ``fleet`` it is a fleet of one with no hold-off: its own local trajectory while
+    that is fresh (``stale_s``), else the plan."""
+
+    def __init__(self, global_ref: Trajectory, fleet: FleetGuidance | None = None,
+                 stale_s: float = STALE_S) -> None:
+        self.global_ref = global_ref
+        self.fleet = fleet if fleet is not None else FleetGuidance(stale_s, holdoff_s=0.0)
+        self.fleet.join(self)
+        self._local: Trajectory | None = None
+        self.samples = {Source.LOCAL: 0, Source.GLOBAL: 0}
+
+    @property
+    def local(self) -> Trajectory | None:
+        """The worker's newest trajectory (replaced atomically by the bus thread)."""
+        return self._local
+
+    @local.setter
+    def local(self, trajectory: Trajectory | None) -> None:
+        self._local = trajectory
+        self.fleet.arrived = True
+
     def expired(self, t_s: float) -> bool:
-        return self._fresh_local(t_s) is None and self.global_ref.expired(t_s)
+        if self.fleet.update(t_s) == Source.LOCAL:
+            return False  # every member's local trajectory is fresh at t_s
+        return self.global_ref.expired(t_s)
 
     def sample(self, t_s: float) -> Setpoint:
-        local = self._fresh_local(t_s)
-        if local is not None:
+        local = self.local if self.fleet.update(t_s) == Source.LOCAL else None
+        if local is not None:  # read after the decision: the one checked fresh, or newer
             self.samples[Source.LOCAL] += 1
             return local.sample(t_s)
         self.samples[Source.GLOBAL] += 1
@@ -91,6 +194,7 @@ class Bridge:
         self.sysids = list(sysids)
         self.period_s = period_s
         self.guided: dict[int, GuidedReference] = {}
+        self.fleet = FleetGuidance()
         self.history: list[GuidedReference] = []  # every one installed (for the report)
         self.record = FlightRecord()
         self.received = 0
@@ -111,9 +215,11 @@ class Bridge:
 
     # ------------------------------------------------------------ guidance
     def guide(self, references: dict[int, Trajectory]) -> None:
-        """Fly each sysid on its global reference, refined by workers' trajectories."""
+        """Fly each sysid on its global reference, refined by workers' trajectories (one
+        fleet: all on local trajectories or all on the plan)."""
+        self.fleet = FleetGuidance()
         for sysid, ref in references.items():
-            guided = GuidedReference(ref)
+            guided = GuidedReference(ref, self.fleet)
             self.guided[sysid] = guided
             self.history.append(guided)
             self.link.vehicle(sysid).set_reference(guided)
@@ -121,6 +227,10 @@ class Bridge:
     def release(self) -> None:
         """Stop installing worker trajectories (another phase owns the references now)."""
         self.guided.clear()
+
+    def stats(self) -> dict:
+        """The fleet's guidance figures (:class:`FleetStats`): fallbacks to the plan, time on it."""
+        return self.fleet.stats.summary()
 
     def _on_trajectory(self, message: VehicleTrajectory) -> None:
         """On the bus's thread: swap the trajectory in (one attribute store), nothing more."""

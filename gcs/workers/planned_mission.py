@@ -14,9 +14,10 @@ discovered and through preflight):
    τ₀ to the handover, shifted; before it starts the vehicles hold its first point) and starts
    the moving obstacles on that clock — the plan avoided them at plan times, so their scripted
    time is plan time; before the mission clock starts they are not published;
-4. flies: the bridge streams each vehicle's worker trajectory (fresh), else its global
-   reference; it waits out every formation / waypoint leg and its hold, and measures how far
-   each vehicle is from its target at the end of the hold;
+4. flies: the bridge streams every vehicle's worker trajectory while all are fresh, else
+   every vehicle's global reference (fleet-wide: ``gcs.workers.bridge.FleetGuidance``); it
+   waits out every formation / waypoint leg and its hold, and measures how far each vehicle
+   is from its target at the end of the hold;
 5. at the start of the landing descent (after the plan's approach to 2 m above distinct spots,
    or straight below) hands the vehicles to the operator's landing (land, ground, disarm).
 
@@ -268,6 +269,7 @@ class PlannedMission:
         total = max(1, sum(samples.values()))
         self.report["setpoints_from_workers"] = round(samples[Source.LOCAL] / total, 4)
         self.report["trajectories_received"] = bridge.received
+        self.report["fleet_guidance"] = bridge.stats()  # fallbacks to the plan
         if self.plan is not None and self.plan.verification is not None:
             v = self.plan.verification.summary()
             self.report["plan"] = {k: v[k] for k in ("min_separation_ratio",
