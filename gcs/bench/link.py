@@ -10,16 +10,22 @@ Measured over a window of ``--seconds`` (after a warm-up), in one run:
 
 - the ground station's CPU: process CPU time (user + system, ``getrusage``) / wall time of
   this process, which runs nothing but the link's event loop during the window;
-- setpoint timing: the stream's tick lateness (tick time − its absolute deadline) and the
-  interval between consecutive setpoints to one vehicle (|Δt − 50 ms|), p50/p99; the peer:
+- setpoint timing: the stream's tick lateness (each sub-tick's wake time − its absolute
+  deadline; the stream sends each period in ``stream.sub_ticks`` staggered sub-ticks, one phase
+  slot of the fleet each) and the interval between consecutive setpoints to one vehicle
+  (|Δt − 50 ms|), p50/p99; the peer:
   the same lateness of a bare ``time.sleep`` loop (the raw sender below) in the same run,
   which shows what the machine's scheduler alone costs;
 - one-way setpoint latency, send stamp → receive stamp at the vehicle end: two probe vehicles
   (a bare-socket process of their own, :mod:`gcs.bench.link_peers`) are streamed to like the
-  100 others, the first and the last in each tick; the send stamp is taken just before the link's
-  ``sendto``. The peer: pymavlink's own ``udpout`` connection sending the same message from
-  its own process at 20 Hz, 0.5 ms after each of our ticks starts (inside the same burst of
-  traffic), received by the same probe code. Ratios ours/raw at p50 and p99.
+  100 others: probe A (JSON key ``first_in_tick``) is the first vehicle of phase slot 0, probe
+  B (``last_in_tick``) the last of its own slot (slot 1 with 10 sub-ticks: the keys keep their
+  names, "tick" now meaning the probe's sub-tick; ``probes`` in the JSON says which slot and
+  place); the send stamp is taken just before the link's ``sendto``. The peer: pymavlink's own
+  ``udpout`` connection sending the same message from its own process at 20 Hz, 0.2 ms after
+  each slot-0 sub-tick starts (inside that sub-tick's burst of traffic), received by the same
+  probe code. Ratios ours/raw at p50 and p99. ``tick_start_to_receive_last_us``: from the start
+  of probe B's sub-tick to its receive.
 
 Every process started here is stopped by its PID (the fleet through
 :class:`~gcs.runtime.supervisor.SimSupervisor`).
@@ -50,8 +56,8 @@ from gcs.link.mavlink_env import mavlink
 from gcs.runtime.supervisor import FleetLaunch, SimSupervisor
 
 SETPOINT_ID = mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
-PROBE_SYSIDS = (250, 251)  # streamed first and last in each tick
-RAW_OFFSET_S = 0.0005  # the raw peer sends this long after each of our ticks starts
+PROBE_SYSIDS = (250, 251)  # A: first of phase slot 0; B: last of its slot (enabled last)
+RAW_OFFSET_S = 0.0002  # the raw peer sends this long after each slot-0 sub-tick starts
 QUIET = (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_VFR_HUD,
          mavlink.MAVLINK_MSG_ID_ALTITUDE, mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
          mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
@@ -65,6 +71,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=30.0, help="measurement window")
     parser.add_argument("--warmup", type=float, default=4.0)
     parser.add_argument("--rate", type=float, default=20.0, help="setpoint rate [Hz]")
+    parser.add_argument("--sub-ticks", type=int, default=10,
+                        help="staggered phase slots per stream period (1: one burst per tick)")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     parser.add_argument("--gc-freeze", action="store_true",
                         help="gc.collect() + gc.freeze() before the window (an experiment: how "
@@ -146,7 +154,8 @@ async def _bench(args: argparse.Namespace, tmp: Path, mode: str) -> dict:
     urls = tuple(sitl_api_url(first + k) for k in range(n))
     clock = SharedClock()
     link = GroundLink(LinkConfig(connections=("udpin:127.0.0.1:0", "udpin:127.0.0.1:0", *urls),
-                                 stream_rate_hz=args.rate), clock)
+                                 stream_rate_hz=args.rate, stream_sub_ticks=args.sub_ticks),
+                      clock)
     spawn = np.array([[2.0 * (k // 10), 2.0 * (k % 10), 0.0] for k in range(n)])
     # The vehicles stand on the ground: their physics is not what is measured, so it runs at
     # 250/125 Hz to leave CPU for the ground station on a small machine.
@@ -193,14 +202,26 @@ async def _bench(args: argparse.Namespace, tmp: Path, mode: str) -> dict:
             if snap is not None and snap.has_position:
                 stream.set_point(s, snap.pos_ned_m)
             stream.enable(s)
-        ticks: list[int] = []
-        tick = stream.tick
+        probes = {}
+        for key, sysid in zip(("first_in_tick", "last_in_tick"), PROBE_SYSIDS, strict=True):
+            slot = stream.slot_of(sysid)
+            members = [v for v in order if stream.slot_of(v) == slot]
+            probes[key] = {"sysid": sysid, "slot": slot, "place": members.index(sysid) + 1,
+                           "of": len(members)}
+        ticks: list[int] = []  # starts of slot-0 sub-ticks (the period grid), ns
+        probe_b_ticks: list[int] = []  # starts of probe B's sub-tick, ns
+        slot_b = stream.slot_of(PROBE_SYSIDS[1])
+        tick_slot = stream.tick_slot
 
-        def stamped_tick(t_s: float | None = None) -> None:
-            ticks.append(time.monotonic_ns())
-            tick(t_s)
+        def stamped_tick_slot(slot: int, t_s: float | None = None) -> None:
+            now_ns = time.monotonic_ns()
+            if slot == 0:
+                ticks.append(now_ns)
+            if slot == slot_b:
+                probe_b_ticks.append(now_ns)
+            tick_slot(slot, t_s)
 
-        stream.tick = stamped_tick
+        stream.tick_slot = stamped_tick_slot
         await asyncio.sleep(args.warmup)
 
         positions = [0]
@@ -217,8 +238,8 @@ async def _bench(args: argparse.Namespace, tmp: Path, mode: str) -> dict:
         lateness_from = len(stream.stats.lateness_s)
         sent_from = stream.stats.sent
         stamp_from = [len(s.stamps) for s in stamps]
-        # The raw peer sends RAW_OFFSET_S after each of our ticks starts: inside the burst of
-        # setpoints to 102 vehicles, so both paths meet the same contention.
+        # The raw peer sends RAW_OFFSET_S after each slot-0 sub-tick starts: inside that
+        # sub-tick's burst of setpoints, so both paths meet the same contention.
         period_ns = 1e9 / args.rate
         phase_s = float(np.median(np.asarray(ticks[-40:], float) % period_ns)) / 1e9
         raw = _spawn_peer("raw", "--raw-port", str(raw_port), "--rate", str(args.rate),
@@ -232,10 +253,10 @@ async def _bench(args: argparse.Namespace, tmp: Path, mode: str) -> dict:
         cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
         lateness = list(stream.stats.lateness_s)[lateness_from:] \
             if len(stream.stats.lateness_s) < stream.stats.lateness_s.maxlen else \
-            list(stream.stats.lateness_s)[-int(window_s * args.rate):]
+            list(stream.stats.lateness_s)[-int(window_s * args.rate * stream.sub_ticks):]
         sent = stream.stats.sent - sent_from
         positions_in = positions[0]
-        window_ticks = [t for t in ticks if t >= w0_ns]
+        window_ticks = [t for t in probe_b_ticks if t >= w0_ns]
         await asyncio.to_thread(raw.wait, 30)
     finally:
         await link.close()
@@ -276,6 +297,8 @@ async def _bench(args: argparse.Namespace, tmp: Path, mode: str) -> dict:
         "gcs_cpu_fraction": round(cpu / wall, 4),
         "setpoints_out_hz_per_vehicle": round(sent / wall / (n + 2), 2),
         "position_in_hz_per_vehicle": round(positions_in / wall / n, 2),
+        "sub_ticks": stream.sub_ticks,
+        "probes": probes,
         "tick_lateness_ms": late_ms,
         "raw_timer_lateness_ms": _pcts([late for _, _, late in raw_sent], 1e3),
         "ours": ours,
@@ -314,6 +337,8 @@ def _tick_to_receive(ticks_ns: list[int], received: list[tuple[int, int]]) -> li
 
 def run(args: argparse.Namespace) -> int:
     report: dict = {"bench": "link", "cpu_count": os.cpu_count()}
+    if args.sub_ticks < 1:
+        raise UserError(f"--sub-ticks {args.sub_ticks}: expected an integer ≥ 1")
     for mode in args.modes.split(","):
         if mode not in ("sim", "emulated"):
             raise UserError(f"--modes {args.modes!r}: expected sim and/or emulated")

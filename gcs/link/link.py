@@ -54,6 +54,7 @@ class LinkConfig:
     network: NetworkConfig = field(default_factory=NetworkConfig)
     retry: RetryPolicy = field(default_factory=RetryPolicy)
     stream_rate_hz: float = 20.0
+    stream_sub_ticks: int = 10  # staggered phase slots per stream period (1 = one burst)
     geofence: Bounds | None = None
     autopilot: str | None = None  # force a profile ("px4", "ardupilot"); None = by HEARTBEAT
     frame_mode: FrameMode = FrameMode.SHARED
@@ -81,7 +82,8 @@ class GroundLink:
         self.telemetry = Telemetry(self.network, self.clock, self.frames, self.profile)
         self.commands = CommandClient(self.network, self.profile, config.retry)
         self.stream = SetpointStream(self.network, self.telemetry, self.frames, self.clock,
-                                     config.stream_rate_hz, config.geofence)
+                                     config.stream_rate_hz, config.geofence,
+                                     sub_ticks=config.stream_sub_ticks)
         self.events: deque[LinkEvent | SetpointRefused] = deque(maxlen=1000)
         self._listeners: list[Callable[[LinkEvent | SetpointRefused], None]] = []
         self._tasks: set[asyncio.Task] = set()

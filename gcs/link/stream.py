@@ -3,12 +3,20 @@ sampled at send time.
 
 Rules (each enforced here, each tested):
 
-- One timer on the event loop ticks at ``rate_hz`` (default 20 Hz; below 2 Hz is refused
-  with :class:`StreamRateError`, since PX4 drops offboard below that). Ticks are scheduled on
-  absolute deadlines; a late tick is measured (``stats.lateness_s``) and a missed one skipped,
-  never bunched.
-- At each tick every enabled vehicle's reference is sampled at the shared-clock time of the
-  tick: a :class:`~gcs.model.trajectory.Trajectory` (Hermite sample) or a single point. It
+- One timer on the event loop streams at ``rate_hz`` (default 20 Hz; below 2 Hz is refused
+  with :class:`StreamRateError`, since PX4 drops offboard below that). The period is split
+  into ``sub_ticks`` phases (default :data:`SUB_TICKS` = 10): the k-th vehicle the stream
+  learns of gets the fixed phase slot ``k mod sub_ticks`` and is sent at
+  ``t0 + n·period + slot·period/sub_ticks`` — one small burst per sub-tick instead of one
+  burst of N per period, so each vehicle's own send instants are evenly spaced. Every
+  sub-tick is scheduled on that absolute grid (never relative to the previous wake); empty
+  slots are not woken (slot 0 always is: it counts ``stats.ticks``, one per period). A late
+  sub-tick is measured (``stats.lateness_s``) and still sent; a wake more than a period late
+  serves its slot's latest passed deadline and the woken sub-ticks in between are skipped
+  (``stats.skipped_ticks`` counts them), never bunched: the grid is walked in order, so no
+  vehicle gets two setpoints for one period.
+- At its sub-tick each enabled vehicle's reference is sampled at the shared-clock time of
+  the send: a :class:`~gcs.model.trajectory.Trajectory` (Hermite sample) or a single point. It
   goes out as SET_POSITION_TARGET_LOCAL_NED with position + velocity + acceleration
   feed-forward + yaw (``codec.MASK_POS_VEL_ACC_YAW``; without yaw when yaw is NaN),
   converted into the vehicle's own frame.
@@ -25,6 +33,7 @@ Rules (each enforced here, each tested):
 from __future__ import annotations
 
 import asyncio
+import bisect
 import math
 from collections import deque
 from collections.abc import Callable
@@ -41,6 +50,7 @@ from gcs.model.trajectory import Setpoint, Trajectory
 from gcs.model.world import Bounds
 
 MIN_RATE_HZ = 2.0
+SUB_TICKS = 10  # phase slots per period (vehicle k sends in slot k mod SUB_TICKS)
 _ZERO3 = np.zeros(3)
 
 
@@ -82,13 +92,14 @@ class StreamStats:
 
     def __init__(self) -> None:
         self.ticks = self.sent = self.refused = self.holds = self.skipped_ticks = 0
-        self.lateness_s: deque[float] = deque(maxlen=20000)  # tick time − its deadline
+        self.lateness_s: deque[float] = deque(maxlen=20000)  # sub-tick wake − its deadline, s
 
 
 class _Entry:
-    __slots__ = ("enabled", "hold", "reference", "refusing")
+    __slots__ = ("enabled", "hold", "reference", "refusing", "slot")
 
-    def __init__(self) -> None:
+    def __init__(self, slot: int) -> None:
+        self.slot = slot  # fixed phase slot within the period
         self.reference: Reference | None = None
         self.hold: Setpoint | None = None
         self.enabled = False
@@ -100,13 +111,16 @@ class SetpointStream:
 
     def __init__(self, network: Network, telemetry: Telemetry, frames: FrameOffsets,
                  clock: SharedClock, rate_hz: float = 20.0, geofence: Bounds | None = None,
-                 target_compid: int | None = None) -> None:
+                 target_compid: int | None = None, sub_ticks: int = SUB_TICKS) -> None:
         if not (math.isfinite(rate_hz) and rate_hz >= MIN_RATE_HZ):
             raise StreamRateError(
                 f"setpoint rate {rate_hz!r} Hz refused: must be ≥ {MIN_RATE_HZ} Hz")
+        if isinstance(sub_ticks, bool) or not isinstance(sub_ticks, int) or sub_ticks < 1:
+            raise ValueError(f"sub_ticks {sub_ticks!r} refused: must be an integer ≥ 1")
         self.network, self.telemetry, self.frames, self.clock = network, telemetry, frames, clock
         self.rate_hz = rate_hz
         self.period_s = 1.0 / rate_hz  # wall-clock seconds between ticks
+        self.sub_ticks = sub_ticks  # phase slots per period
         self.geofence = geofence
         self._fence_lo = None if geofence is None else geofence.min_ned_m.tolist()
         self._fence_hi = None if geofence is None else geofence.max_ned_m.tolist()
@@ -114,7 +128,12 @@ class SetpointStream:
         self.stats = StreamStats()
         self._entries: dict[int, _Entry] = {}
         self._listeners: list[Callable[[SetpointRefused], None]] = []
+        self._slots: list[list[tuple[int, _Entry]]] = [[] for _ in range(sub_ticks)]
+        self._active = [0]  # slots the timer wakes (sorted): 0 and every non-empty one
+        self._loop: asyncio.AbstractEventLoop | None = None
         self._handle: asyncio.TimerHandle | None = None
+        self._t0 = 0.0  # loop time (s) of sub-tick 0 of period 0
+        self._index = 0  # the scheduled sub-tick: period · sub_ticks + slot
         self._deadline = 0.0
 
     # ------------------------------------------------------------ API
@@ -149,12 +168,20 @@ class SetpointStream:
         entry = self._entries.get(sysid)
         return entry is not None and entry.hold is not None
 
+    def slot_of(self, sysid: int) -> int | None:
+        """``sysid``'s phase slot: it is sent ``slot · period_s / sub_ticks`` s into each period."""
+        entry = self._entries.get(sysid)
+        return None if entry is None else entry.slot
+
     def on_refused(self, listener: Callable[[SetpointRefused], None]) -> None:
         self._listeners.append(listener)
 
-    def start(self) -> None:
-        loop = asyncio.get_running_loop()
-        self._deadline = loop.time() + self.period_s
+    def start(self, loop: asyncio.AbstractEventLoop | None = None) -> None:
+        """Start the timer on ``loop`` (default: the running loop; tests pass a fake one)."""
+        self._loop = loop = loop or asyncio.get_running_loop()
+        self._t0 = loop.time() + self.period_s
+        self._index = 0
+        self._deadline = self._t0
         self._handle = loop.call_at(self._deadline, self._on_timer)
 
     def close(self) -> None:
@@ -164,20 +191,45 @@ class SetpointStream:
 
     # ------------------------------------------------------------ the tick
     def _on_timer(self) -> None:
-        loop = asyncio.get_running_loop()
+        loop = self._loop
         now = loop.time()
-        self.stats.lateness_s.append(now - self._deadline)
+        late = now - self._deadline
+        self.stats.lateness_s.append(late)
+        if late >= self.period_s:  # this slot's later deadlines passed too: serve the latest
+            index = self._index + int(late / self.period_s) * self.sub_ticks
+            self.stats.skipped_ticks += self._active_before(index) - self._active_before(
+                self._index)  # every woken sub-tick in between is skipped, never bunched
+            self._index = index
+        slot = self._index % self.sub_ticks
         try:
-            self.tick()
-        finally:  # whatever happened in this tick, the stream keeps its schedule
-            self._schedule_next(loop, now)
+            if slot == 0:
+                self.stats.ticks += 1
+            self.tick_slot(slot)
+        finally:  # whatever happened in this sub-tick, the stream keeps its schedule
+            self._schedule_next(loop)
 
-    def _schedule_next(self, loop: asyncio.AbstractEventLoop, now: float) -> None:
-        self._deadline += self.period_s
-        if self._deadline <= now:  # more than a period late: skip, do not bunch
-            missed = int((now - self._deadline) / self.period_s) + 1
-            self.stats.skipped_ticks += missed
-            self._deadline += missed * self.period_s
+    def _grid_s(self, index: int) -> float:
+        """Loop time (s) of sub-tick ``index`` (period · sub_ticks + slot) on the absolute grid."""
+        return self._t0 + index * self.period_s / self.sub_ticks
+
+    def _next_active(self, index: int) -> int:
+        """The first sub-tick ≥ ``index`` whose slot is woken."""
+        period, slot = divmod(index, self.sub_ticks)
+        k = bisect.bisect_left(self._active, slot)
+        if k < len(self._active):
+            return period * self.sub_ticks + self._active[k]
+        return (period + 1) * self.sub_ticks  # slot 0 is always woken
+
+    def _active_before(self, index: int) -> int:
+        """How many woken sub-ticks precede sub-tick ``index``."""
+        period, slot = divmod(index, self.sub_ticks)
+        return period * len(self._active) + bisect.bisect_left(self._active, slot)
+
+    def _schedule_next(self, loop: asyncio.AbstractEventLoop) -> None:
+        # The served sub-tick was less than a period late (see _on_timer), so the next one's
+        # deadline lies less than a period in the past at most: it runs, late, and is measured.
+        self._index = index = self._next_active(self._index + 1)
+        self._deadline = self._grid_s(index)
         self._handle = loop.call_at(self._deadline, self._on_timer)
 
     def tick(self, t_s: float | None = None) -> None:
@@ -186,6 +238,15 @@ class SetpointStream:
         self.stats.ticks += 1
         stamp_ms = int(t * 1000.0)
         for sysid, entry in self._entries.items():
+            if entry.enabled:
+                self._send_one(sysid, entry, t, stamp_ms)
+
+    def tick_slot(self, slot: int, t_s: float | None = None) -> None:
+        """Send one setpoint to every enabled vehicle of phase ``slot``, sampled at ``t_s``
+        (shared-clock s; default now: the sub-tick's own send time)."""
+        t = self.clock.now_s() if t_s is None else t_s
+        stamp_ms = int(t * 1000.0)
+        for sysid, entry in self._slots[slot]:
             if entry.enabled:
                 self._send_one(sysid, entry, t, stamp_ms)
 
@@ -267,5 +328,9 @@ class SetpointStream:
     def _entry(self, sysid: int) -> _Entry:
         entry = self._entries.get(sysid)
         if entry is None:
-            entry = self._entries[sysid] = _Entry()
+            slot = len(self._entries) % self.sub_ticks
+            entry = self._entries[sysid] = _Entry(slot)
+            self._slots[slot].append((sysid, entry))
+            if slot not in self._active:
+                bisect.insort(self._active, slot)
         return entry
