@@ -14,15 +14,12 @@ No-collision criterion asserted (flown telemetry, every pair, every 50 ms sample
 Budget: < 90 s (about 45 s of real-time flight plus start-up).
 """
 
-import json
-import subprocess
-import time
 
 import numpy as np
 import pytest
 
 from gcs.config import load_scenario
-from tests.gcs.test_fly_cli import GCS, pid_gone, read_tlog, scenario_copy
+from tests.gcs.test_fly_cli import fly_with_tlog, pid_gone, read_tlog, scenario_copy
 
 pytestmark = pytest.mark.integration
 
@@ -32,12 +29,7 @@ SLOT_TOL_M = 0.3
 def test_hello4_planned_mission_through_workers_end_to_end(tmp_path):
     path = scenario_copy(tmp_path, 80)
     tlog = tmp_path / "demo.tlog"
-    t0 = time.monotonic()
-    done = subprocess.run([GCS, "fly", str(path), "--tlog", str(tlog)], capture_output=True,
-                          text=True, timeout=150, cwd=tmp_path)
-    wall = time.monotonic() - t0
-    assert done.returncode == 0, done.stderr[-3000:]
-    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    summary, wall = fly_with_tlog(path, tlog, timeout_s=150, stderr_tail=3000)
     assert summary["status"] == "ok"
     assert summary["landed"] is True
     assert summary["setpoints_refused"] == 0

@@ -64,15 +64,20 @@ def pid_gone(pid: int) -> bool:
     return False
 
 
+def fly_with_tlog(path, tlog, timeout_s: float, stderr_tail: int = 2000) -> tuple[dict, float]:
+    """Run ``gcs fly SCENARIO --tlog TLOG``; assert exit 0 and return (summary, wall seconds)."""
+    t0 = time.monotonic()
+    done = subprocess.run([GCS, "fly", str(path), "--tlog", str(tlog)], capture_output=True,
+                          text=True, timeout=timeout_s, cwd=path.parent)
+    wall = time.monotonic() - t0
+    assert done.returncode == 0, done.stderr[-stderr_tail:]
+    return json.loads(done.stdout.strip().splitlines()[-1]), wall
+
+
 def test_fly_hello4_end_to_end_in_real_time(tmp_path):
     path = scenario_copy(tmp_path, 64)
     tlog = tmp_path / "hello4.tlog"
-    t0 = time.monotonic()
-    done = subprocess.run([GCS, "fly", str(path), "--tlog", str(tlog)], capture_output=True,
-                          text=True, timeout=90, cwd=tmp_path)
-    wall = time.monotonic() - t0
-    assert done.returncode == 0, done.stderr[-2000:]
-    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    summary, wall = fly_with_tlog(path, tlog, timeout_s=90)
     assert summary["status"] == "ok"
     assert len(summary["links"]) == 4  # per-vehicle ports
     assert summary["landed"] is True
