@@ -55,6 +55,7 @@ class LinkConfig:
     retry: RetryPolicy = field(default_factory=RetryPolicy)
     stream_rate_hz: float = 20.0
     stream_sub_ticks: int = 10  # staggered phase slots per stream period (1 = one burst)
+    stream_serve_on_read: bool = True  # a passed send deadline is served before parsing more
     geofence: Bounds | None = None
     autopilot: str | None = None  # force a profile ("px4", "ardupilot"); None = by HEARTBEAT
     frame_mode: FrameMode = FrameMode.SHARED
@@ -83,7 +84,8 @@ class GroundLink:
         self.commands = CommandClient(self.network, self.profile, config.retry)
         self.stream = SetpointStream(self.network, self.telemetry, self.frames, self.clock,
                                      config.stream_rate_hz, config.geofence,
-                                     sub_ticks=config.stream_sub_ticks)
+                                     sub_ticks=config.stream_sub_ticks,
+                                     serve_on_read=config.stream_serve_on_read)
         self.events: deque[LinkEvent | SetpointRefused] = deque(maxlen=1000)
         self._listeners: list[Callable[[LinkEvent | SetpointRefused], None]] = []
         self._tasks: set[asyncio.Task] = set()

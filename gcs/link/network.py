@@ -117,6 +117,7 @@ class Network:
         self._by_sysid: dict[int, Route] = {}  # the route commands and setpoints go to
         self._handlers: dict[int, list[Handler]] = {}
         self._listeners: list[Callable[[LinkEvent], None]] = []
+        self._before_read: list[Callable[[], None]] = []
         self._duplicates_seen: set[tuple[int, str]] = set()
         self._tasks: list[asyncio.Task] = []
         self.ignored_own_sysid = 0
@@ -126,7 +127,7 @@ class Network:
     async def add(self, link: str | Transport) -> Transport:
         """Open a link by URL (or an unopened transport) and route what it receives."""
         transport = make_transport(link) if isinstance(link, str) else link
-        transport.attach(self._on_message)
+        transport.attach(self._on_message, self._run_before_read)
         await transport.open()
         self.transports.append(transport)
         self._packers[transport] = new_parser(self.config.gcs_sysid, self.config.gcs_compid)
@@ -139,6 +140,15 @@ class Network:
     def on_event(self, listener: Callable[[LinkEvent], None]) -> None:
         """Call ``listener(event)`` for discoveries, losses, returns and duplicates."""
         self._listeners.append(listener)
+
+    def before_read(self, hook: Callable[[], None]) -> None:
+        """Call ``hook()`` before every inbound datagram or byte chunk is parsed, on every link.
+        It must be cheap (it runs thousands of times a second) and must not read."""
+        self._before_read.append(hook)
+
+    def _run_before_read(self) -> None:
+        for hook in self._before_read:
+            hook()
 
     def start(self) -> None:
         """Start the heartbeat, liveness and tlog-flush timers (call on the loop)."""

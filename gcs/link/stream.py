@@ -15,6 +15,13 @@ Rules (each enforced here, each tested):
   serves its slot's latest passed deadline and the woken sub-ticks in between are skipped
   (``stats.skipped_ticks`` counts them), never bunched: the grid is walked in order, so no
   vehicle gets two setpoints for one period.
+- Send deadlines come before inbound parsing: the stream hooks
+  :meth:`Network.before_read`, and a deadline that has passed when a datagram is about to be
+  parsed is served there and then (:meth:`SetpointStream.poll_due`), not after the rest of
+  the loop iteration (``serve_on_read=False`` turns this off, for an A/B). With one socket
+  per vehicle, the event loop reads one datagram per ready socket per iteration, so 100
+  vehicles' telemetry arriving together makes one long iteration that would otherwise delay
+  the timer by milliseconds. ``stats.served_early`` counts these.
 - At its sub-tick each enabled vehicle's reference is sampled at the shared-clock time of
   the send: a :class:`~gcs.model.trajectory.Trajectory` (Hermite sample) or a single point. It
   goes out as SET_POSITION_TARGET_LOCAL_NED with position + velocity + acceleration
@@ -88,10 +95,12 @@ class SetpointRefused:
 
 
 class StreamStats:
-    __slots__ = ("holds", "lateness_s", "refused", "sent", "skipped_ticks", "ticks")
+    __slots__ = ("holds", "lateness_s", "refused", "sent", "served_early", "skipped_ticks",
+                 "ticks")
 
     def __init__(self) -> None:
         self.ticks = self.sent = self.refused = self.holds = self.skipped_ticks = 0
+        self.served_early = 0  # sub-ticks served from the receive path (poll_due), not the timer
         self.lateness_s: deque[float] = deque(maxlen=20000)  # sub-tick wake − its deadline, s
 
 
@@ -111,7 +120,8 @@ class SetpointStream:
 
     def __init__(self, network: Network, telemetry: Telemetry, frames: FrameOffsets,
                  clock: SharedClock, rate_hz: float = 20.0, geofence: Bounds | None = None,
-                 target_compid: int | None = None, sub_ticks: int = SUB_TICKS) -> None:
+                 target_compid: int | None = None, sub_ticks: int = SUB_TICKS,
+                 serve_on_read: bool = True) -> None:
         if not (math.isfinite(rate_hz) and rate_hz >= MIN_RATE_HZ):
             raise StreamRateError(
                 f"setpoint rate {rate_hz!r} Hz refused: must be ≥ {MIN_RATE_HZ} Hz")
@@ -135,6 +145,7 @@ class SetpointStream:
         self._t0 = 0.0  # loop time (s) of sub-tick 0 of period 0
         self._index = 0  # the scheduled sub-tick: period · sub_ticks + slot
         self._deadline = 0.0
+        self._hooked = not serve_on_read  # poll_due registered with the network (or not wanted)
 
     # ------------------------------------------------------------ API
     def set_reference(self, sysid: int, reference: Reference) -> None:
@@ -183,6 +194,18 @@ class SetpointStream:
         self._index = 0
         self._deadline = self._t0
         self._handle = loop.call_at(self._deadline, self._on_timer)
+        if not self._hooked:
+            self.network.before_read(self.poll_due)
+            self._hooked = True
+
+    def poll_due(self) -> None:
+        """Serve the scheduled sub-tick now if its deadline has passed (called before each
+        inbound datagram is parsed; a float compare when nothing is due)."""
+        handle = self._handle
+        if handle is not None and self._loop.time() >= self._deadline:
+            handle.cancel()
+            self.stats.served_early += 1
+            self._on_timer()
 
     def close(self) -> None:
         if self._handle is not None:

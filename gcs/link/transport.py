@@ -100,14 +100,20 @@ class Transport:
         self.spec = spec
         self.stats = TransportStats()
         self._on_message: OnMessage | None = None
+        self._before_read: Callable[[], None] | None = None
 
     @property
     def name(self) -> str:
         return self.spec.url
 
-    def attach(self, on_message: OnMessage) -> None:
-        """Set the callback that receives every parsed message (runs on the event loop)."""
+    def attach(self, on_message: OnMessage,
+               before_read: Callable[[], None] | None = None) -> None:
+        """Set the callback that receives every parsed message (runs on the event loop), and
+        ``before_read``, called before each datagram or chunk is parsed: the setpoint stream
+        serves a passed send deadline there, so a burst of inbound telemetry (one datagram per
+        socket per loop iteration: 100 sockets make a long iteration) cannot delay it."""
         self._on_message = on_message
+        self._before_read = before_read
 
     async def open(self) -> None:
         raise NotImplementedError
@@ -128,6 +134,8 @@ class Transport:
             self.send_to(buf, address)
 
     def _deliver(self, parser: mavlink.MAVLink, data: bytes, address: Address) -> None:
+        if self._before_read is not None:
+            self._before_read()
         self.stats.bytes_in += len(data)
         msg = parser.parse_char(data)
         callback = self._on_message

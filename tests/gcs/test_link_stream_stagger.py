@@ -67,6 +67,14 @@ class _RecordingNetwork:
     def __init__(self, clock):
         self.clock = clock
         self.sent: list[tuple[float, int, int]] = []
+        self.hooks = []
+
+    def before_read(self, hook):
+        self.hooks.append(hook)
+
+    def datagram_arrives(self):  # what a transport does before parsing each datagram
+        for hook in self.hooks:
+            hook()
 
     def route(self, sysid):
         return None
@@ -177,6 +185,40 @@ def test_a_stall_longer_than_a_period_skips_sub_ticks_never_bunches():
     tail = [w for w in loop.whens if w > stall_at + 0.12]
     phase = (np.array(tail) - t0) / (PERIOD_S / SUB_TICKS)
     np.testing.assert_allclose(phase, np.round(phase), atol=1e-6)
+
+
+def test_a_passed_deadline_is_served_before_the_next_datagram_is_parsed():
+    # The loop's timer fires 4 ms late (a long iteration of inbound reads); a datagram
+    # arriving 0.3 ms after a deadline gets the sub-tick served first, on the grid's slot.
+    loop = _FakeLoop(lateness=lambda when: 0.004)
+    net, stream, ids = fleet(20, loop)
+    stream.start(loop)
+    assert net.hooks == [stream.poll_due]
+    t0 = loop.now + PERIOD_S
+    sub = PERIOD_S / SUB_TICKS
+    arrivals = []  # (time, a deadline has passed): 0.3 ms after / before slots 0..2
+    for n in range(4):
+        for slot in range(3):
+            deadline = t0 + n * PERIOD_S + slot * sub
+            arrivals += [(deadline - 0.0003, False), (deadline + 0.0003, True)]
+    for t, due in sorted(arrivals):
+        loop.run_until(t - 0.004)  # the timers that, 4 ms late, fire by t
+        loop.now = max(loop.now, t)
+        before = len(net.sent)
+        net.datagram_arrives()
+        assert (len(net.sent) > before) == due
+    sends = per_vehicle(net, ids)
+    for k, s in enumerate(ids):
+        slot = k % SUB_TICKS
+        if slot < 3:  # served from the receive path, 0.3 ms after its deadline
+            intended = t0 + np.arange(4) * PERIOD_S + slot * sub
+            np.testing.assert_allclose(sends[s][:4], intended + 0.0003, atol=1e-9)
+    assert stream.stats.served_early == 12
+    assert max(list(stream.stats.lateness_s)[:3]) == pytest.approx(0.0003, abs=1e-9)
+    # the cancelled timers never send a second setpoint for the same period
+    loop.run_until(t0 + 6 * PERIOD_S)
+    for t in per_vehicle(net, ids).values():
+        assert np.all(np.diff(t) > sub)
 
 
 def test_one_sub_tick_is_the_old_single_burst():
