@@ -91,6 +91,10 @@ def vehicle_parser() -> argparse.ArgumentParser:
     p.add_argument("--stats-json", type=Path, default=None,
                    help="write loop timing and counters here on exit")
     p.add_argument("--run-for", type=float, default=None, help="stop after this many wall s")
+    p.add_argument("--nice", type=int, default=0, metavar="N",
+                   help="lower this process's CPU priority by N (os.nice, 0-19) so that a "
+                        "ground station on the same machine is not preempted by the vehicles "
+                        "that stand in for separate hardware")
     return p
 
 
@@ -155,6 +159,10 @@ def vehicle_main(argv: list[str] | None = None) -> int:
 
 def _run_vehicles(args: argparse.Namespace, stop: _StopFlag) -> int:
     try:
+        if not 0 <= args.nice <= 19:
+            raise OptionError(f"--nice {args.nice}: must be 0..19")
+        if args.nice:
+            os.nice(args.nice)
         vehicles = build_vehicles(args)
         clock = SimClock.from_options(args.epoch, args.speedup)
         rates = Rates(args.physics_hz, args.control_hz, args.tick_hz)

@@ -24,7 +24,9 @@ Measured over a window of ``--seconds`` (after a warm-up), in one run:
   place); the send stamp is taken just before the link's ``sendto``. The peer: pymavlink's own
   ``udpout`` connection sending the same message from its own process at 20 Hz, 0.2 ms after
   each slot-0 sub-tick starts (inside that sub-tick's burst of traffic), received by the same
-  probe code. Ratios ours/raw at p50 and p99. ``tick_start_to_receive_last_us``: from the start
+  probe code in a receiver process of its own (sharing the probes' receiver let whichever
+  datagram came first pay for waking it, which made the ratio depend on arrival order).
+  Ratios ours/raw at p50 and p99. ``tick_start_to_receive_last_us``: from the start
   of probe B's sub-tick to its receive.
 
 Every process started here is stopped by its PID (the fleet through
@@ -73,6 +75,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=20.0, help="setpoint rate [Hz]")
     parser.add_argument("--sub-ticks", type=int, default=10,
                         help="staggered phase slots per stream period (1: one burst per tick)")
+    parser.add_argument("--no-serve-on-read", action="store_true",
+                        help="serve send deadlines from the timer only, not also before each "
+                             "inbound datagram is parsed (an A/B of that rule)")
+    parser.add_argument("--sim-nice", type=int, default=0, metavar="N",
+                        help="run the simulated vehicles at nice N (sim-vehicle --nice): they "
+                             "stand in for separate hardware and should not preempt the ground "
+                             "station; 0 = same priority")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     parser.add_argument("--gc-freeze", action="store_true",
                         help="gc.collect() + gc.freeze() before the window (an experiment: how "
@@ -154,29 +163,35 @@ async def _bench(args: argparse.Namespace, tmp: Path, mode: str) -> dict:
     urls = tuple(sitl_api_url(first + k) for k in range(n))
     clock = SharedClock()
     link = GroundLink(LinkConfig(connections=("udpin:127.0.0.1:0", "udpin:127.0.0.1:0", *urls),
-                                 stream_rate_hz=args.rate, stream_sub_ticks=args.sub_ticks),
+                                 stream_rate_hz=args.rate, stream_sub_ticks=args.sub_ticks,
+                                 stream_serve_on_read=not args.no_serve_on_read),
                       clock)
     spawn = np.array([[2.0 * (k // 10), 2.0 * (k % 10), 0.0] for k in range(n)])
     # The vehicles stand on the ground: their physics is not what is measured, so it runs at
     # 250/125 Hz to leave CPU for the ground station on a small machine.
     sim_args = ("--mavlink-mode", "normal", "--physics-hz", "250", "--control-hz", "125",
                 "--tick-hz", "30")
+    if args.sim_nice:
+        sim_args += ("--nice", str(args.sim_nice))
     sup = None
     if mode == "sim":
         sup = SimSupervisor(FleetLaunch(n, first, spawn, args.per_process, extra_args=sim_args),
                             clock)
-    probe = raw = emulator = None
+    probe = raw_probe = raw = emulator = None
     raw_port = _free_udp_port()
     window_s = args.seconds
     try:
         await link.start()
         probe_ports = [t.local_address[1] for t in link.network.transports[:2]]
         stamps = [_SendStamps(t) for t in link.network.transports[:2]]
-        probe_args = ["probe", "--raw-port", str(raw_port), "--out", str(tmp / "probe.json"),
+        probe_args = ["probe", "--out", str(tmp / "probe.json"),
                       "--seconds", str(window_s + args.warmup + 120)]
         for sysid, port in zip(PROBE_SYSIDS, probe_ports, strict=True):
             probe_args += ["--sysid", str(sysid), "--gcs-port", str(port)]
         probe = _spawn_peer(*probe_args)
+        raw_probe = _spawn_peer("probe", "--raw-port", str(raw_port), "--out",
+                                str(tmp / "raw_probe.json"),
+                                "--seconds", str(window_s + args.warmup + 120))
         if sup is None:  # emulated: another process plays the fleet on the per-vehicle ports
             emu_args = ["emulate", "--seconds", str(window_s + args.warmup + 120)]
             for sysid, t in zip(ids, link.network.transports[2:], strict=True):
@@ -236,6 +251,7 @@ async def _bench(args: argparse.Namespace, tmp: Path, mode: str) -> dict:
             gc.collect()
             gc.freeze()
         lateness_from = len(stream.stats.lateness_s)
+        early_from = stream.stats.served_early
         sent_from = stream.stats.sent
         stamp_from = [len(s.stamps) for s in stamps]
         # The raw peer sends RAW_OFFSET_S after each slot-0 sub-tick starts: inside that
@@ -255,6 +271,7 @@ async def _bench(args: argparse.Namespace, tmp: Path, mode: str) -> dict:
             if len(stream.stats.lateness_s) < stream.stats.lateness_s.maxlen else \
             list(stream.stats.lateness_s)[-int(window_s * args.rate * stream.sub_ticks):]
         sent = stream.stats.sent - sent_from
+        served_early = stream.stats.served_early - early_from
         positions_in = positions[0]
         window_ticks = [t for t in probe_b_ticks if t >= w0_ns]
         await asyncio.to_thread(raw.wait, 30)
@@ -264,8 +281,10 @@ async def _bench(args: argparse.Namespace, tmp: Path, mode: str) -> dict:
             await asyncio.to_thread(sup.stop)
         _stop(raw)
         _stop(probe)
+        _stop(raw_probe)
         _stop(emulator)
     received = json.loads((tmp / "probe.json").read_text())["received"]
+    received.update(json.loads((tmp / "raw_probe.json").read_text())["received"])
     raw_sent = json.loads((tmp / "raw.json").read_text())
 
     def recv(name: str) -> list[tuple[int, int]]:
@@ -298,6 +317,9 @@ async def _bench(args: argparse.Namespace, tmp: Path, mode: str) -> dict:
         "setpoints_out_hz_per_vehicle": round(sent / wall / (n + 2), 2),
         "position_in_hz_per_vehicle": round(positions_in / wall / n, 2),
         "sub_ticks": stream.sub_ticks,
+        "serve_on_read": not args.no_serve_on_read,
+        "sim_nice": args.sim_nice if mode == "sim" else None,
+        "sub_ticks_served_on_read": served_early,
         "probes": probes,
         "tick_lateness_ms": late_ms,
         "raw_timer_lateness_ms": _pcts([late for _, _, late in raw_sent], 1e3),
@@ -339,6 +361,8 @@ def run(args: argparse.Namespace) -> int:
     report: dict = {"bench": "link", "cpu_count": os.cpu_count()}
     if args.sub_ticks < 1:
         raise UserError(f"--sub-ticks {args.sub_ticks}: expected an integer ≥ 1")
+    if not 0 <= args.sim_nice <= 19:
+        raise UserError(f"--sim-nice {args.sim_nice}: expected 0..19")
     for mode in args.modes.split(","):
         if mode not in ("sim", "emulated"):
             raise UserError(f"--modes {args.modes!r}: expected sim and/or emulated")

@@ -3,8 +3,10 @@
 ``probe``: plays K vehicles (sysids given) with bare sockets: each socket sends HEARTBEAT
 (1 Hz) and LOCAL_POSITION_NED (30 Hz) to its ground-station port, and stamps every datagram
 it receives with ``time.monotonic_ns()`` right after ``recvfrom`` returns (before parsing).
-One more socket receives the raw pymavlink sender's datagrams and stamps them the same way,
-so both paths end in the same receiver code. On SIGTERM it writes
+With ``--raw-port`` (and no vehicles) it receives the raw pymavlink sender's datagrams
+instead and stamps them the same way: the bench runs it as a process of its own, so both paths
+end in the same receiver code, each in a receiver that sleeps between its datagrams (in one
+shared receiver, whichever datagram arrived first paid for waking it up). On SIGTERM it writes
 ``{"received": {name: [[seq, msgid, t_ns], ...]}}`` as JSON.
 
 ``emulate``: plays many vehicles the same way (HEARTBEAT + 30 Hz position each) and drains
@@ -105,10 +107,11 @@ def _serve(args: argparse.Namespace, sel: selectors.BaseSelector, vehicles: _Veh
 def probe(args: argparse.Namespace) -> None:
     sel = selectors.DefaultSelector()
     vehicles = _Vehicles(args.sysid, args.gcs_port, sel)
-    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    raw.bind(("127.0.0.1", args.raw_port))
-    raw.setblocking(False)
-    sel.register(raw, selectors.EVENT_READ, "raw")
+    if args.raw_port is not None:
+        raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        raw.bind(("127.0.0.1", args.raw_port))
+        raw.setblocking(False)
+        sel.register(raw, selectors.EVENT_READ, "raw")
     received: dict[str, list] = {key.data: [] for key in sel.get_map().values()}
     parser = {name: mavlink.MAVLink(None) for name in received}
     for p in parser.values():
@@ -158,9 +161,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m gcs.bench.link_peers")
     sub = p.add_subparsers(dest="role", required=True)
     pr = sub.add_parser("probe")
-    pr.add_argument("--sysid", type=int, action="append", required=True)
-    pr.add_argument("--gcs-port", type=int, action="append", required=True)
-    pr.add_argument("--raw-port", type=int, required=True)
+    pr.add_argument("--sysid", type=int, action="append", default=[])
+    pr.add_argument("--gcs-port", type=int, action="append", default=[])
+    pr.add_argument("--raw-port", type=int, default=None)
     pr.add_argument("--seconds", type=float, required=True)
     pr.add_argument("--out", required=True)
     em = sub.add_parser("emulate")

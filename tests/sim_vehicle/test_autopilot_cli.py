@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -19,6 +21,8 @@ from sim_vehicle.cli import fleet_main, vehicle_main
     (["--origin", "100,0,0"], "--origin = 100.0,0.0,0.0"),
     (["--physics-hz", "100", "--control-hz", "200"], "control_hz = 200.0"),
     (["--epoch", "1e12"], "time.monotonic() reading, not time.time()"),
+    (["--nice", "25"], "--nice 25: must be 0..19"),
+    (["--nice", "-1"], "--nice -1: must be 0..19"),
 ])
 def test_vehicle_option_errors_are_one_line(argv, fragment, capsys):
     assert vehicle_main(argv) == 2
@@ -56,3 +60,25 @@ def test_csv_layout_and_plan(tmp_path):
     assert [p.instances for p in plans] == [[0, 1], [2]]
     assert fleet.auto_per_process(4, cpus=2) == 1
     assert fleet.auto_per_process(27, cpus=2) == 7
+
+
+
+def test_nice_lowers_the_vehicle_process_priority():
+    import json
+    import os
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim_vehicle.cli", "--nice", "7", "--instance", "61",
+         "--run-for", "20"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        ready = json.loads(proc.stdout.readline())
+        assert ready["event"] == "ready"
+        assert ready["pid"] == proc.pid
+        stat = Path(f"/proc/{proc.pid}/stat").read_text()
+        nice = int(stat.rsplit(")", 1)[1].split()[16])  # field 19 of proc(5)
+        assert nice == min(19, os.nice(0) + 7)
+    finally:
+        proc.terminate()
+        proc.wait(10)
