@@ -12,8 +12,9 @@ Measured over a window of ``--seconds`` (after a warm-up), in one run:
   this process, which runs nothing but the link's event loop during the window;
 - setpoint timing: the stream's tick lateness (each sub-tick's wake time − its absolute
   deadline; the stream sends each period in ``stream.sub_ticks`` staggered sub-ticks, one phase
-  slot of the fleet each) and the interval between consecutive setpoints to one vehicle
-  (|Δt − 50 ms|), p50/p99; the peer:
+  slot of the fleet each), and per probe vehicle the interval between consecutive setpoints,
+  |Δt − 50 ms|, both as sent (``interval_jitter_ms``, send stamps) and as received at the
+  vehicle end (``arrival_jitter_ms``, receive stamps), p50/p99; the peer:
   the same lateness of a bare ``time.sleep`` loop (the raw sender below) in the same run,
   which shows what the machine's scheduler alone costs;
 - one-way setpoint latency, send stamp → receive stamp at the vehicle end: two probe vehicles
@@ -294,10 +295,14 @@ async def _bench(args: argparse.Namespace, tmp: Path, mode: str) -> dict:
     for label, sysid, st, k in (("first_in_tick", PROBE_SYSIDS[0], stamps[0], 0),
                                 ("last_in_tick", PROBE_SYSIDS[1], stamps[1], 1)):
         window = st.stamps[stamp_from[k]:]
-        lat = match_latencies(window, recv(f"vehicle{sysid}"))
-        intervals = np.diff([t for _, t in window]) / 1e6
+        got = recv(f"vehicle{sysid}")
+        lat = match_latencies(window, got)
+        period_ms = 1000.0 / args.rate
+        intervals = np.diff([t for _, t in window]) / 1e6  # between sends (ground station)
+        arrivals = np.diff([t for _, t in got if window and t >= window[0][1]]) / 1e6
         ours[label] = {"latency_us": _pcts(lat, 1e-3), "lost": len(window) - len(lat),
-                       "interval_jitter_ms": _pcts(np.abs(intervals - 1000.0 / args.rate))}
+                       "interval_jitter_ms": _pcts(np.abs(intervals - period_ms)),
+                       "arrival_jitter_ms": _pcts(np.abs(arrivals - period_ms))}
     last_recv = recv(f"vehicle{PROBE_SYSIDS[1]}")
     tick_to_recv = _tick_to_receive(window_ticks, last_recv)
     raw_lat = match_latencies([(s, t) for s, t, _ in raw_sent], recv("raw"))
