@@ -30,6 +30,7 @@ import time
 
 import numpy as np
 
+from gcs.bench.stats import MEDIAN, MIN, percentiles
 from gcs.global_planning.astar import AStarPlanner, grid_astar
 from gcs.global_planning.problem import PlanningProblem
 from gcs.global_planning.smoothing import SmoothedAStarPlanner
@@ -88,9 +89,8 @@ def walls_world(n: int, m: int, k: int, seed: int = 3, spacing_m: float = 7.0,
 
 
 def _stats(times: list[float]) -> dict:
-    t = np.asarray(times)
-    return {"median_s": float(np.median(t)), "p99_s": float(np.percentile(t, 99)),
-            "min_s": float(t.min()), "repeats": len(t)}
+    """Timings in seconds: median_s, p99_s, min_s, repeats."""
+    return percentiles(times, {"median_s": MEDIAN, "p99_s": 99, "min_s": MIN}, count_key="repeats")
 
 
 def _timed(fn, repeats: int) -> tuple[list[float], object]:

@@ -41,6 +41,7 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
+from gcs.bench.stats import MAX, percentiles
 from gcs.bus import BusConfig, wire
 from gcs.clock import SharedClock
 from gcs.model.vehicle import LandedState, VehicleState
@@ -273,8 +274,8 @@ def _run_transport(transport: str, args: argparse.Namespace, port: int) -> dict:
 
 
 def _percentiles(values_us: np.ndarray) -> dict:
-    return {"p50": float(np.percentile(values_us, 50)), "p99": float(np.percentile(values_us, 99)),
-            "max": float(values_us.max())}
+    """Latencies in microseconds: p50, p99, max."""
+    return percentiles(values_us, {"p50": 50, "p99": 99, "max": MAX})
 
 
 def _codec(repeats: int = 20000) -> dict:

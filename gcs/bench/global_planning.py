@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs.bench.global_ompl import ompl_available, seed_ompl, solve_ompl_rrtstar
+from gcs.bench.stats import MAX, MEDIAN, MIN, OnEmpty, percentiles
 from gcs.errors import UserError
 from gcs.global_planning.catalog import LABELS, make_planner, planner_class
 from gcs.global_planning.problem import PlannerStatus, PlanningProblem, PlanResult, PlanStats
@@ -86,11 +87,9 @@ def parametrise(path_ned_m: np.ndarray, checker: ValidityChecker) -> Trajectory:
 
 
 def _pct(values: list[float]) -> dict[str, float | None]:
-    if not values:
-        return {"median": None, "p99": None, "min": None, "max": None}
-    a = np.asarray(values, float)
-    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
-            "min": float(a.min()), "max": float(a.max())}
+    """median, p99, min, max of ``values`` (in their unit); all None for no values."""
+    return percentiles(values, {"median": MEDIAN, "p99": 99, "min": MIN, "max": MAX},
+                       on_empty=OnEmpty.NONE)
 
 
 @dataclass(frozen=True)

@@ -52,6 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gcs.bench.stats import P50_P99, OnEmpty, percentiles
 from gcs.clock import SharedClock
 from gcs.errors import UserError
 from gcs.link import GroundLink, LinkConfig, sitl_api_url
@@ -93,11 +94,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _pcts(values, scale: float = 1.0) -> dict[str, float]:
-    a = np.asarray(values, float) * scale
-    if len(a) == 0:
-        return {"n": 0}
-    return {"p50": round(float(np.percentile(a, 50)), 4),
-            "p99": round(float(np.percentile(a, 99)), 4), "n": len(a)}
+    """p50, p99 (of the samples times ``scale``, rounded to 4 places) and n; {"n": 0} if none."""
+    return percentiles(np.asarray(values, float) * scale, P50_P99, ndigits=4, count_key="n",
+                       on_empty=OnEmpty.COUNT_ONLY)
 
 
 def _free_udp_port() -> int:

@@ -31,6 +31,7 @@ import time
 import cvxpy as cp
 import numpy as np
 
+from gcs.bench.stats import MAX, MEDIAN, percentiles
 from gcs.errors import UserError
 from gcs.local_planning.apf import shape_of
 from gcs.local_planning.blend import LocalPlanner
@@ -293,8 +294,8 @@ def _min_separation(x: np.ndarray) -> float:
 
 
 def _stats_ms(samples: np.ndarray) -> dict:
-    return {"p50": float(np.median(samples) * 1e3), "p99": float(np.percentile(samples, 99) * 1e3),
-            "max": float(samples.max() * 1e3), "n": len(samples)}
+    """Times in seconds summarised in milliseconds: p50 (the median), p99, max, n."""
+    return percentiles(samples, {"p50": MEDIAN, "p99": 99, "max": MAX}, scale=1e3, count_key="n")
 
 
 def _deadlines(run: dict) -> dict:

@@ -27,6 +27,7 @@ import time
 
 import numpy as np
 
+from gcs.bench.stats import MEDIAN, OnEmpty, percentiles
 from gcs.global_planning.multi.cells import CellSeparation, build_multi_grid
 from gcs.global_planning.multi.heuristic import DistanceCache
 from gcs.global_planning.multi.prioritized import MultiPlan, MultiPlanner, plan_prioritized
@@ -74,10 +75,8 @@ def lattice_cells(grid, north_lo_m: float, north_hi_m: float) -> list[tuple[int,
 
 
 def _stats(values: list[float]) -> dict:
-    if not values:
-        return {"median": None, "p99": None, "n": 0}
-    a = np.asarray(values, float)
-    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "n": len(a)}
+    """median, p99 (in the values' unit) and n; None, None, 0 for no values."""
+    return percentiles(values, {"median": MEDIAN, "p99": 99}, count_key="n", on_empty=OnEmpty.NONE)
 
 
 def _measure(plan: MultiPlan, grid, tick_s: float, world: World, check: bool) -> dict:

@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from gcs.bench.stats import MEDIAN, percentiles
 from gcs.errors import UserError
 from sim_vehicle.core import BankError, Target, VehicleBank
 from sim_vehicle.params import load_airframe
@@ -64,12 +65,16 @@ def _time_calls(fn, budget_s: float, max_calls: int = 20000) -> np.ndarray:
 
 
 def _stats_us(samples_s: np.ndarray, count: int) -> dict[str, float]:
-    med, p99 = np.median(samples_s), np.percentile(samples_s, 99)
+    """Call times in seconds summarised in microseconds, per call and per vehicle (÷ count)."""
+    us = percentiles(samples_s, {"median_us": MEDIAN, "p99_us": 99}, scale=1e6,
+                     count_key="samples")
+    # np.round, not round(): NumPy's rounding is what these keys always had (it differs from
+    # Python's correctly rounded round() on some half-way values, e.g. 2.675 -> 2.68).
     return {
-        "median_us": round(med * 1e6, 2),
-        "p99_us": round(p99 * 1e6, 2),
-        "per_vehicle_median_us": round(med * 1e6 / count, 3),
-        "samples": int(samples_s.size),
+        "median_us": float(np.round(us["median_us"], 2)),
+        "p99_us": float(np.round(us["p99_us"], 2)),
+        "per_vehicle_median_us": float(np.round(us["median_us"] / count, 3)),
+        "samples": us["samples"],
     }
 
 
