@@ -17,6 +17,18 @@ Batching. All vehicles of a tick are planned by one :func:`gcs.local_planning.fl
 call (the planes of every vehicle built in one vectorised pass; the same plans as
 ``LocalPlanner.step`` per vehicle, which ``batched=False`` keeps as the oracle and peer).
 
+Plan continuity. Each vehicle's MPC starts from its own previous plan sampled at the tick time
+when the measured state is close to it (within :data:`CONTINUE_POS_M` and
+:data:`CONTINUE_VEL_M_S`), and from the measured state otherwise — the usual receding-horizon
+practice when a tracking controller (here the autopilot's position loop) closes the loop on
+the measured state below the planner. Planning from measurements alone closes a second loop
+through the telemetry delay (a state is up to a telemetry period old, plus the bus, plus the
+tick, plus the stream): on a loaded machine, where the simulated vehicles' processes and the
+workers fall behind by tenths of a second, that loop oscillated (setpoints jumping metres
+back and forth between consecutive plans, vehicles at ±3 m/s) and broke the separation. The
+planes are still built from the measured positions of every vehicle, so collision avoidance
+sees where the vehicles are. ``stats.continued`` / ``stats.reinitialised`` count the two cases.
+
 Static obstacles. Vertical cylinders and spheres become still obstacle observations: they get
 MPC planes and their APF repulsion from those observations. Only the other shapes (boxes) are
 given to each planner's potential field, so no static shape repels twice.
@@ -50,6 +62,11 @@ log = logging.getLogger(__name__)
 
 DEFAULT_RATE_HZ = 10.0
 STATE_STALE_S = 1.0  # a state older than this (shared s) before the tick is not planned from
+# Plan continuity: a vehicle whose measured state (carried to the tick time) is within these
+# of its own previous plan at that time is planned from the previous plan's state; beyond
+# them, from the measurement (re-initialised). See the module docstring.
+CONTINUE_POS_M = 0.5
+CONTINUE_VEL_M_S = 1.0
 OBSTACLE_STALE_S = 2.0  # an obstacle state older than this is dropped
 
 
@@ -58,6 +75,8 @@ class WorkerStats:
     ticks: int = 0
     plans: int = 0
     fallbacks: int = 0
+    continued: int = 0  # plans started from the vehicle's previous plan
+    reinitialised: int = 0  # plans started from the measured state
     plan_wall_s: list[float] = field(default_factory=list)  # per tick, all vehicles
 
 
@@ -86,6 +105,7 @@ class LocalWorker:
         self.states: dict[int, VehicleState] = {}
         self.obstacles: dict[str, ObstacleState] = {}
         self.published: dict[int, Trajectory] = {}  # everyone's newest local trajectory
+        self._own_plans: dict[int, Trajectory] = {}  # our vehicles' newest plans (continuity)
         self.stats = WorkerStats()
 
     # ------------------------------------------------------------ inputs
@@ -138,14 +158,15 @@ class LocalWorker:
         if not planned:
             return out
         start = time.perf_counter()
+        init = {v: self._initial_state(v, t, pos[v], fresh[v].vel_ned_m_s) for v in planned}
         if self.batched:
             plans = plan_many([self.planners[v] for v in planned], t,
-                              np.array([pos[v] for v in planned]),
-                              np.array([fresh[v].vel_ned_m_s for v in planned]),
+                              np.array([init[v][0] for v in planned]),
+                              np.array([init[v][1] for v in planned]),
                               [self.references[v] for v in planned], obstacles, table,
                               [self._static_near(pos[v]) for v in planned])
         else:
-            plans = [self.planners[v].step(t, pos[v], fresh[v].vel_ned_m_s, self.references[v],
+            plans = [self.planners[v].step(t, init[v][0], init[v][1], self.references[v],
                                            obstacles + self._static_near(pos[v]), table)
                      for v in planned]
         for v, plan in zip(planned, plans, strict=True):
@@ -158,8 +179,23 @@ class LocalWorker:
                 continue
             out[v] = plan
             self.published[v] = plan.trajectory
+            self._own_plans[v] = plan.trajectory
         self.stats.plan_wall_s.append(time.perf_counter() - start)
         return out
+
+    def _initial_state(self, vehicle_id: int, t_s: float, pos_ned_m: np.ndarray,
+                       vel_ned_m_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The MPC's initial (position [m], velocity [m/s]) NED at ``t_s``: the vehicle's own
+        previous plan there when the measurement is close to it, else the measurement."""
+        prev = self._own_plans.get(vehicle_id)
+        if prev is not None and prev.t_start_s <= t_s <= prev.t_end_s:
+            sp = prev.sample(t_s)
+            if (np.linalg.norm(sp.pos_ned_m - pos_ned_m) <= CONTINUE_POS_M
+                    and np.linalg.norm(sp.vel_ned_m_s - vel_ned_m_s) <= CONTINUE_VEL_M_S):
+                self.stats.continued += 1
+                return sp.pos_ned_m, sp.vel_ned_m_s
+        self.stats.reinitialised += 1
+        return pos_ned_m, vel_ned_m_s
 
     def _static_near(self, pos_ned_m: np.ndarray) -> list[ObstacleObservation]:
         """Static cylinders / spheres within the plane / field range (horizontally) of a

@@ -116,6 +116,37 @@ def test_worker_plans_its_vehicles_inside_their_reference_span_from_fresh_states
     assert w.tick() == {}  # past the reference's end: idle
 
 
+def test_a_plan_continues_from_the_previous_plan_while_the_vehicle_tracks_it():
+    """Plan continuity: a measured state within 0.5 m / 1 m/s of the vehicle's own previous
+    plan (at the tick time) starts the next plan from that plan's state, so a vehicle that lags
+    its setpoint (a stalled telemetry sample, a process that fell behind) does not pull its
+    setpoints back; a state further off re-initialises from the measurement."""
+    ref = _line([0, 0, -2], [10, 0, -2], 0.0, 10.0)
+    w = LocalWorker({1: ref}, SPEC)
+    w.on_state(_state(1, 3.0, [3.0, 0, -2], [1.0, 0, 0]))
+    first = w.tick()[1].trajectory
+    assert (w.stats.continued, w.stats.reinitialised) == (0, 1)  # no plan yet: measured
+    np.testing.assert_allclose(first.pos_ned_m[0], [3.0, 0, -2], atol=1e-9)
+    prev = first.sample(3.5)
+    lagging = prev.pos_ned_m - [0.3, 0.0, 0.0]  # 0.3 m behind, slower: within the bounds
+    w.on_state(_state(1, 3.5, lagging, prev.vel_ned_m_s * 0.3))
+    second = w.tick()[1].trajectory
+    assert (w.stats.continued, w.stats.reinitialised) == (1, 1)
+    np.testing.assert_allclose(second.pos_ned_m[0], prev.pos_ned_m, atol=1e-9)
+    np.testing.assert_allclose(second.vel_ned_m_s[0], prev.vel_ned_m_s, atol=1e-9)
+    far = second.sample(4.0).pos_ned_m + np.array([0.0, 0.6, 0.0])  # 0.6 m aside
+    w.on_state(_state(1, 4.0, far, second.sample(4.0).vel_ned_m_s))
+    third = w.tick()[1].trajectory
+    assert (w.stats.continued, w.stats.reinitialised) == (1, 2)
+    np.testing.assert_allclose(third.pos_ned_m[0], far, atol=1e-9)
+    fast = third.sample(4.5)  # on position but 1.5 m/s off in velocity: re-initialise
+    w.on_state(_state(1, 4.5, fast.pos_ned_m, fast.vel_ned_m_s + np.array([0.0, 1.5, 0.0])))
+    fourth = w.tick()[1].trajectory
+    assert w.stats.reinitialised == 3
+    np.testing.assert_allclose(fourth.vel_ned_m_s[0], fast.vel_ned_m_s + np.array([0, 1.5, 0]),
+                               atol=1e-9)
+
+
 def test_static_cylinders_get_planes_and_braking_fallbacks_are_withheld():
     tree = Cylinder(np.array([5.0, 0.0]), 0.5, z_top_ned_m=-10.0, z_bottom_ned_m=0.0)
     ref = _line([0, 1.2, -2], [10, 1.2, -2], 0.0, 10.0)  # 0.7 m beside the tree
