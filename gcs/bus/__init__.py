@@ -1,5 +1,6 @@
-"""The swarm bus: vehicle states, trajectories, obstacle states and worker liveliness shared
-between the ground station's processes (and machines) over Zenoh — see docs/bus.md.
+"""The swarm bus: vehicle states, trajectories, obstacle states, the mission clock and worker
+liveliness shared between the ground station's processes (and machines) over Zenoh — see
+docs/bus.md.
 
 ``MemoryBus`` is the in-process stand-in for unit tests; ``ZenohBus`` (imported from
 :mod:`gcs.bus.zenoh_bus`) is the real one.

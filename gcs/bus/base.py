@@ -1,9 +1,11 @@
 """The swarm bus API, :class:`SwarmBus`: what planning workers, the link and monitors share.
 
 All behaviour — encoding, key/payload checks, latest-value caches (newest per key by its own
-time stamp), liveliness bookkeeping, isolation of bad samples and raising callbacks — lives
-here, on six transport primitives that :class:`~gcs.bus.memory_bus.MemoryBus` and
-:class:`~gcs.bus.zenoh_bus.ZenohBus` implement; both have the semantics of docs/bus.md.
+time stamp; the mission clock by epoch), liveliness bookkeeping (:mod:`gcs.bus.liveliness`),
+isolation of bad samples and raising callbacks — lives here, on six transport primitives
+(two of them, the liveliness ones, declared in :mod:`gcs.bus.liveliness`) that
+:class:`~gcs.bus.memory_bus.MemoryBus` and :class:`~gcs.bus.zenoh_bus.ZenohBus` implement;
+both have the semantics of docs/bus.md.
 
 Threading: callbacks run on the transport's receive thread (Zenoh: its network thread; memory
 bus: the publishing thread). Keep them short — store, signal, return — and plan on your own
@@ -17,12 +19,14 @@ import itertools
 import logging
 import threading
 import time
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 from collections.abc import Callable, Sequence
 from typing import Any, Self
 
 from gcs.bus import wire
 from gcs.bus.keys import InvalidKeyError, SwarmKeys, Topic
+from gcs.bus.liveliness import LivelinessHandler, WorkerLiveliness
+from gcs.bus.messages import Message, ident_of, supersedes, time_of
 from gcs.bus.subscription import (
     BusClosedError,
     BusError,
@@ -32,6 +36,7 @@ from gcs.bus.subscription import (
     Subscription,
 )
 from gcs.bus.wire import Kind, StateBatch, VehicleTrajectory, WireError
+from gcs.model.mission_clock import MissionClock
 from gcs.model.obstacle import ObstacleState
 from gcs.model.trajectory import Trajectory
 from gcs.model.vehicle import VehicleState
@@ -41,25 +46,25 @@ __all__ = ["BusClosedError", "BusError", "BusStats", "Closer", "LivelinessHandle
            "NotSubscribedError", "SampleHandler", "Subscription", "SwarmBus"]
 
 SampleHandler = Callable[[str, bytes], None]  # (key, payload)
-LivelinessHandler = Callable[[str, bool], None]  # (key, alive)
 
 _KIND = {Topic.VEHICLE_STATE: Kind.VEHICLE_STATE, Topic.TRAJECTORY: Kind.TRAJECTORY,
          Topic.REFERENCE: Kind.TRAJECTORY, Topic.STATE_BATCH: Kind.STATE_BATCH,
-         Topic.OBSTACLE_STATE: Kind.OBSTACLE_STATE}
+         Topic.OBSTACLE_STATE: Kind.OBSTACLE_STATE, Topic.MISSION_CLOCK: Kind.MISSION_CLOCK}
 _SUBSCRIBE_CALL = {Topic.VEHICLE_STATE: "subscribe_states",
                    Topic.TRAJECTORY: "subscribe_trajectories",
                    Topic.REFERENCE: "subscribe_references",
-                   Topic.OBSTACLE_STATE: "subscribe_obstacles"}
+                   Topic.OBSTACLE_STATE: "subscribe_obstacles",
+                   Topic.MISSION_CLOCK: "subscribe_mission_clock"}
 _LOGGED_REJECTS = 20  # log the first rejects in full, then only count them
 
 
-class SwarmBus(ABC):
+class SwarmBus(WorkerLiveliness):
     """Publish/subscribe of swarm state for one fleet, plus worker liveliness."""
 
     def __init__(self, fleet: str) -> None:
         self.keys = SwarmKeys(fleet)
         self._cond = threading.Condition(threading.RLock())
-        self._caches: dict[Topic, dict[int | str, wire.Message]] = {
+        self._caches: dict[Topic, dict[int | str | None, Message]] = {
             t: {} for t in _KIND if t is not Topic.STATE_BATCH}  # batches fill VEHICLE_STATE
         self._subscribed: dict[Topic, int] = dict.fromkeys(Topic, 0)
         self._workers: set[str] = set()
@@ -83,15 +88,6 @@ class SwarmBus(ABC):
     @abstractmethod
     def _subscribe(self, expression: str, on_sample: SampleHandler) -> Closer:
         """Call ``on_sample(key, payload)`` for every sample matching ``expression``."""
-
-    @abstractmethod
-    def _declare_token(self, key: str) -> Closer:
-        """Declare a liveliness token on ``key``, alive until the closer runs."""
-
-    @abstractmethod
-    def _subscribe_liveliness(self, expression: str, on_change: LivelinessHandler) -> Closer:
-        """Call ``on_change(key, alive)`` for tokens matching ``expression``, the ones that
-        already exist included."""
 
     @abstractmethod
     def _has_subscribers(self, key: str) -> bool:
@@ -131,6 +127,13 @@ class SwarmBus(ABC):
         self._publish(self.keys.obstacle_state(obstacle.name), wire.encode_obstacle(obstacle),
                       Topic.OBSTACLE_STATE)
 
+    def publish_mission_clock(self, clock: MissionClock) -> None:
+        """Publish the mission clock on ``swarm/<fleet>/mission/clock``. No history: publish
+        it again periodically so that late subscribers get it (a higher ``epoch`` replaces
+        the clock subscribers hold; the same epoch again changes nothing)."""
+        self._publish(self.keys.mission_clock(), wire.encode_mission_clock(clock),
+                      Topic.MISSION_CLOCK)
+
     def _publish(self, key: str, payload: bytes, topic: Topic) -> None:
         self._check_open()
         self._put(key, payload, topic)
@@ -167,6 +170,12 @@ class SwarmBus(ABC):
         ident = None if name is None else self.keys.obstacle_state(name)
         return self._subscribe_topic(Topic.OBSTACLE_STATE, ident, callback)
 
+    def subscribe_mission_clock(self, callback: Callable[[MissionClock], Any] | None = None
+                                ) -> Subscription:
+        """Receive the mission clock into :meth:`latest_mission_clock` (the highest epoch
+        seen) and ``callback(clock)`` for every sample, re-publications included."""
+        return self._subscribe_topic(Topic.MISSION_CLOCK, None, callback)
+
     def _subscribe_topic(self, topic: Topic, key: str | None,
                          callback: Callable[[Any], Any] | None, *, batches: bool = False,
                          only: int | None = None) -> Subscription:
@@ -202,7 +211,7 @@ class SwarmBus(ABC):
             if parsed.topic is not topic:
                 raise InvalidKeyError(f"{key} is not a {topic.value} key")
             message = wire.decode(payload, expect=_KIND[topic])
-            ident = wire.ident_of(message)
+            ident = ident_of(message)
             expected = parsed.name if parsed.vehicle_id is None else parsed.vehicle_id
             if ident != expected:
                 raise WireError(f"the payload is for {ident!r}, not {expected!r}")
@@ -217,9 +226,8 @@ class SwarmBus(ABC):
         with self._cond:
             cache = self._caches[topic]
             for m in messages:
-                ident = wire.ident_of(m)
-                held = cache.get(ident)
-                if held is None or wire.time_of(m) >= wire.time_of(held):
+                ident = ident_of(m)
+                if supersedes(m, cache.get(ident)):
                     cache[ident] = m
                 else:
                     self._counts["stale"] += 1
@@ -268,6 +276,10 @@ class SwarmBus(ABC):
         """Newest state per moving obstacle name (optionally only the fresh ones)."""
         return self._latest(Topic.OBSTACLE_STATE, now_s, max_age_s)
 
+    def latest_mission_clock(self) -> MissionClock | None:
+        """The mission clock of the highest epoch received (None before any)."""
+        return self._latest(Topic.MISSION_CLOCK, None, None).get(None)
+
     def _latest(self, topic: Topic, now_s: float | None,
                 max_age_s: float | None) -> dict[Any, Any]:
         if (now_s is None) != (max_age_s is None):
@@ -279,7 +291,7 @@ class SwarmBus(ABC):
             items = dict(self._caches[topic])
         if now_s is None:
             return items
-        return {k: m for k, m in items.items() if wire.time_of(m) >= now_s - max_age_s}
+        return {k: m for k, m in items.items() if time_of(m) >= now_s - max_age_s}
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Block until ``predicate()`` holds (re-checked after each received sample or
@@ -300,70 +312,6 @@ class SwarmBus(ABC):
                 return False
             time.sleep(0.002)
         return True
-
-    # --------------------------------------------------------------------------- liveliness
-    def declare_worker(self, name: str) -> Subscription:
-        """Announce planning worker ``name`` until the returned token closes, the bus closes
-        or the process dies. Names must be unique in the fleet."""
-        self._check_open()
-        key = self.keys.worker_alive(name)
-        with self._cond:
-            if name in self._own_workers:
-                raise BusError(f"worker {name!r} is already declared on this bus")
-            self._own_workers.add(name)
-        try:
-            closer = self._declare_token(key)
-        except BaseException:
-            with self._cond:
-                self._own_workers.discard(name)
-            raise
-
-        def undeclare() -> None:
-            closer()
-            with self._cond:
-                self._own_workers.discard(name)
-
-        return self._track(undeclare)
-
-    def subscribe_workers(self, callback: Callable[[str, bool], Any] | None = None
-                          ) -> Subscription:
-        """Follow which workers are alive (:meth:`alive_workers`); ``callback(name, alive)``
-        on each change. Workers alive before the call are reported too."""
-        self._check_open()
-        with self._cond:
-            self._subscribed[Topic.WORKER_ALIVE] += 1
-        closer = self._subscribe_liveliness(
-            self.keys.all_of(Topic.WORKER_ALIVE),
-            lambda key, alive: self._on_liveliness(key, alive, callback))
-        return self._track(closer)
-
-    def _on_liveliness(self, key: str, alive: bool,
-                       callback: Callable[[str, bool], Any] | None) -> None:
-        try:
-            parsed = self.keys.parse(key)
-            if parsed.topic is not Topic.WORKER_ALIVE or parsed.name is None:
-                raise InvalidKeyError(f"{key} is not a worker liveliness key")
-        except InvalidKeyError as exc:
-            self._count_reject(key, exc)
-            return
-        name = parsed.name
-        with self._cond:
-            changed = (name in self._workers) != alive
-            if alive:
-                self._workers.add(name)
-            else:
-                self._workers.discard(name)
-            self._cond.notify_all()
-        if changed and callback is not None:
-            self._run_callback(callback, (name, alive), key)
-
-    def alive_workers(self) -> frozenset[str]:
-        """Names of the workers whose tokens are alive (needs :meth:`subscribe_workers`)."""
-        with self._cond:
-            if self._subscribed[Topic.WORKER_ALIVE] == 0:
-                raise NotSubscribedError("no worker subscription on this bus: call "
-                                         "subscribe_workers() first")
-            return frozenset(self._workers)
 
     # ------------------------------------------------------------------------------ lifecycle
     def stats(self) -> BusStats:

@@ -8,6 +8,10 @@ Layout (``<fleet>`` and names are single key chunks: letters, digits, ``_`` and 
     swarm/<fleet>/vehicles/<source>/states   StateBatch: many vehicles' states from <source>
     swarm/<fleet>/obstacle/<name>/state      ObstacleState of moving obstacle <name>
     swarm/<fleet>/worker/<name>/alive        liveliness token of planning worker <name>
+    swarm/<fleet>/mission/clock              MissionClock: plan time = shared time - offset
+
+Most keys name a vehicle, obstacle, source or worker; the mission clock is one per fleet (four
+chunks, no name).
 
 Subscriptions use ``*`` (exactly one chunk) in place of an id or name. :func:`matches`
 implements that subset of Zenoh's key-expression matching for the in-memory bus.
@@ -38,6 +42,7 @@ class Topic(Enum):
     STATE_BATCH = "state_batch"
     OBSTACLE_STATE = "obstacle_state"
     WORKER_ALIVE = "worker_alive"
+    MISSION_CLOCK = "mission_clock"
 
 
 # (collection chunk, leaf chunk) of each topic
@@ -50,6 +55,9 @@ _LAYOUT: dict[Topic, tuple[str, str]] = {
     Topic.WORKER_ALIVE: ("worker", "alive"),
 }
 _BY_LAYOUT = {v: k for k, v in _LAYOUT.items()}
+# topics with one key per fleet: (collection chunk, leaf chunk), no ident between them
+_FLEET_WIDE: dict[Topic, tuple[str, str]] = {Topic.MISSION_CLOCK: ("mission", "clock")}
+_BY_FLEET_WIDE = {v: k for k, v in _FLEET_WIDE.items()}
 
 
 def check_name(what: str, name: str) -> str:
@@ -107,8 +115,15 @@ class SwarmKeys:
     def worker_alive(self, name: str) -> str:
         return self._key(Topic.WORKER_ALIVE, check_name("worker name", name))
 
+    def mission_clock(self) -> str:
+        collection, leaf = _FLEET_WIDE[Topic.MISSION_CLOCK]
+        return f"{ROOT}/{self.fleet}/{collection}/{leaf}"
+
     def all_of(self, topic: Topic) -> str:
-        """The subscription expression for every vehicle/obstacle/worker of ``topic``."""
+        """The subscription expression for every vehicle/obstacle/worker of ``topic`` (the
+        one key of a fleet-wide topic such as the mission clock)."""
+        if topic is Topic.MISSION_CLOCK:
+            return self.mission_clock()
         return self._key(topic, "*")
 
     def parse(self, key: str) -> ParsedKey:
@@ -120,6 +135,11 @@ class SwarmKeys:
 @functools.lru_cache(maxsize=4096)
 def _parse(fleet: str, key: str) -> ParsedKey:
     parts = key.split("/")
+    if len(parts) == 4 and parts[0] == ROOT and parts[1] == fleet:
+        wide = _BY_FLEET_WIDE.get((parts[2], parts[3]))
+        if wide is None:
+            raise InvalidKeyError(f"key {key!r} has no known topic")
+        return ParsedKey(wide)
     if len(parts) != 5 or parts[0] != ROOT or parts[1] != fleet:
         raise InvalidKeyError(f"key {key!r} is not a key of fleet {fleet!r}")
     topic = _BY_LAYOUT.get((parts[2], parts[4]))

@@ -16,6 +16,8 @@ kind 3         ObstacleState: ``<BB d3d3ddd`` flags (bit0 cylinder), name length
                in UTF-8. 78 + len(name) bytes.
 kind 4         StateBatch: ``<BH`` source name length, count (1..:data:`MAX_BATCH`), the
                source name in UTF-8, then ``count`` kind-1 bodies (without header).
+kind 5         MissionClock: ``<Qd`` epoch (u64), offset_s (shared s; plan time τ =
+               shared time − offset_s). 20 bytes.
 =============  ==========================================================================
 
 Reserved flag bits must be zero. :func:`decode` never raises anything but :class:`WireError`
@@ -27,11 +29,12 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Sequence
-from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
 
+from gcs.bus.messages import Message, StateBatch, VehicleTrajectory
+from gcs.model.mission_clock import MissionClock
 from gcs.model.obstacle import ObstacleState
 from gcs.model.trajectory import Trajectory
 from gcs.model.vehicle import LandedState, VehicleState
@@ -48,51 +51,25 @@ class Kind(IntEnum):
     TRAJECTORY = 2
     OBSTACLE_STATE = 3
     STATE_BATCH = 4
+    MISSION_CLOCK = 5
 
 
 class WireError(ValueError):
     """Bytes that are not a valid message, or a value that cannot be encoded."""
 
 
-@dataclass(frozen=True)
-class VehicleTrajectory:
-    """A trajectory addressed to one vehicle: what a planning worker publishes."""
+__all__ = ["MAGIC", "MAX_BATCH", "MAX_SAMPLES", "MAX_TEXT_BYTES", "VERSION", "Kind", "Message",
+           "StateBatch", "VehicleTrajectory", "WireError", "decode", "encode",
+           "encode_mission_clock", "encode_obstacle", "encode_state", "encode_states",
+           "encode_trajectory", "peek_kind"]
 
-    vehicle_id: int
-    trajectory: Trajectory
-
-
-@dataclass(frozen=True)
-class StateBatch:
-    """Several vehicles' states in one message, from one publisher (e.g. a link's tick)."""
-
-    source: str
-    states: tuple[VehicleState, ...]
-
-
-Message = VehicleState | VehicleTrajectory | ObstacleState | StateBatch
-
-
-def ident_of(message: Message) -> int | str:
-    """What a message is about: vehicle id, obstacle name or batch source."""
-    if isinstance(message, ObstacleState):
-        return message.name
-    if isinstance(message, StateBatch):
-        return message.source
-    return message.vehicle_id
-
-
-def time_of(message: VehicleState | VehicleTrajectory | ObstacleState) -> float:
-    """The time that orders messages of one key: ``t_s``, or a trajectory's start."""
-    if isinstance(message, VehicleTrajectory):
-        return message.trajectory.t_start_s
-    return message.t_s
 
 _HEADER = struct.Struct("<2sBB")
 _STATE = struct.Struct("<HBBd3d3ddB")
 _TRAJ = struct.Struct("<HBH")
 _OBST = struct.Struct("<BBd3d3dd d")
 _BATCH = struct.Struct("<BH")
+_CLOCK = struct.Struct("<Qd")
 _F64 = np.dtype("<f8")
 
 # Explicit codes, independent of the enum's declaration order.
@@ -206,6 +183,12 @@ def encode_obstacle(obstacle: ObstacleState) -> bytes:
     return head + _OBST.pack(flags, len(name), t, *pos, *vel, radius, height) + name
 
 
+def encode_mission_clock(clock: MissionClock) -> bytes:
+    """Bytes of a :class:`MissionClock`."""
+    offset = _finite(f"mission clock epoch {clock.epoch!r}", "offset_s", clock.offset_s)
+    return _HEADER.pack(MAGIC, VERSION, Kind.MISSION_CLOCK) + _CLOCK.pack(clock.epoch, offset)
+
+
 def encode(message: Message) -> bytes:
     """Bytes of any bus message."""
     if isinstance(message, VehicleState):
@@ -216,6 +199,8 @@ def encode(message: Message) -> bytes:
         return encode_obstacle(message)
     if isinstance(message, StateBatch):
         return encode_states(message.source, message.states)
+    if isinstance(message, MissionClock):
+        return encode_mission_clock(message)
     raise WireError(f"cannot encode a {type(message).__name__}")
 
 
@@ -345,8 +330,18 @@ def _decode_obstacle(payload: bytes) -> ObstacleState:
         raise WireError(f"{what}: {exc}") from None
 
 
+def _decode_mission_clock(payload: bytes) -> MissionClock:
+    _expect_length("mission clock", payload, _HEADER.size + _CLOCK.size)
+    epoch, offset = _CLOCK.unpack_from(payload, _HEADER.size)
+    try:
+        return MissionClock(offset, epoch)
+    except ValueError as exc:
+        raise WireError(str(exc)) from None
+
+
 _DECODERS = {Kind.VEHICLE_STATE: _decode_state, Kind.TRAJECTORY: _decode_trajectory,
-             Kind.OBSTACLE_STATE: _decode_obstacle, Kind.STATE_BATCH: _decode_batch}
+             Kind.OBSTACLE_STATE: _decode_obstacle, Kind.STATE_BATCH: _decode_batch,
+             Kind.MISSION_CLOCK: _decode_mission_clock}
 
 
 _KIND_OF_CODE = {k.value: k for k in Kind}

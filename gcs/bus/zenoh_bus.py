@@ -13,10 +13,10 @@ session can open its own but then hangs in ``close``. Start workers with
 :class:`BusForkError`, to open a bus in a forked child of a process that had one, or to use
 a bus in another process than the one that opened it.
 
-Quality of service: states and obstacle states are ``DATA`` priority, trajectories and
-references ``INTERACTIVE_HIGH`` so that they overtake a flood of states; all use reliable
-transport with congestion control ``DROP`` (when a link cannot keep up, the newest value
-replaces the old one rather than blocking the planner).
+Quality of service: states and obstacle states are ``DATA`` priority, trajectories,
+references and the mission clock ``INTERACTIVE_HIGH`` so that they overtake a flood of
+states; all use reliable transport with congestion control ``DROP`` (when a link cannot keep
+up, the newest value replaces the old one rather than blocking the planner).
 """
 
 from __future__ import annotations
@@ -56,6 +56,7 @@ _PUT_OPTIONS = {
     Topic.STATE_BATCH: {"priority": zenoh.Priority.DATA},
     Topic.TRAJECTORY: {"priority": zenoh.Priority.INTERACTIVE_HIGH},
     Topic.REFERENCE: {"priority": zenoh.Priority.INTERACTIVE_HIGH},
+    Topic.MISSION_CLOCK: {"priority": zenoh.Priority.INTERACTIVE_HIGH},
 }
 
 

@@ -16,6 +16,7 @@ from gcs.bus import SwarmBus
 from gcs.clock import SharedClock
 from gcs.model.obstacle import ObstacleState
 from gcs.model.world import MovingObstacle
+from gcs.workers.tasks import PeriodicTask
 
 OBSTACLE_PERIOD_S = 0.1
 
@@ -28,7 +29,7 @@ def observe(obstacle: MovingObstacle, t_s: float, offset_s: float = 0.0) -> Obst
                              obstacle.velocity_at(tau), obstacle.radius_m, obstacle.height_m)
 
 
-class ObstaclePublisher:
+class ObstaclePublisher(PeriodicTask):
     """Publishes every obstacle's state each ``period_s`` shared seconds (an asyncio task).
 
     The obstacles' scripted clock is ``shared time − offset_s`` (the mission plan's clock: the
@@ -40,7 +41,6 @@ class ObstaclePublisher:
         self.period_s = period_s
         self.offset_s = 0.0
         self.published = 0
-        self._task: asyncio.Task | None = None
 
     def publish_once(self) -> None:
         t = self.clock.now_s()
@@ -49,13 +49,7 @@ class ObstaclePublisher:
             self.published += 1
 
     def start(self) -> None:
-        self._task = asyncio.get_running_loop().create_task(self._run())
-
-    async def stop(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            await asyncio.gather(self._task, return_exceptions=True)
-            self._task = None
+        self._start_task(self._run())
 
     async def _run(self) -> None:
         while True:

@@ -1,8 +1,10 @@
 """One behavioural suite, run on the memory bus and on the Zenoh bus (two sessions of this
-process joined over a loopback TCP link): the same semantics, sample for sample."""
+process joined over a loopback TCP link): the same semantics, sample for sample — the mission
+clock (ordered by epoch; a late subscriber served by the beacon's re-publication) included."""
 
 from __future__ import annotations
 
+import asyncio
 import itertools
 import threading
 from collections.abc import Iterator
@@ -26,9 +28,11 @@ from gcs.bus import (
     wire,
 )
 from gcs.bus.zenoh_bus import ZenohBus
+from gcs.model.mission_clock import MissionClock
 from gcs.model.obstacle import ObstacleState
 from gcs.model.trajectory import Trajectory
 from gcs.model.vehicle import VehicleState
+from gcs.workers.mission_clock import MissionClockBeacon
 
 WAIT_S = 3.0
 _ports = itertools.count(3)  # a fresh port per test: no lingering connection to an old one
@@ -334,3 +338,49 @@ def test_state_batches_arrive_as_single_states_in_caches_and_callbacks(pair: Pai
     assert stats.received == 5 + 2  # both subscriptions count what they accept
     assert stats.stale == 2  # vehicle 2's late single state, seen by both
     assert pair.pub.stats().published == 3  # samples
+
+
+def test_the_mission_clock_is_ordered_by_epoch_and_bad_clocks_are_rejected(pair: Pair) -> None:
+    got: list[MissionClock] = []
+    with pytest.raises(NotSubscribedError, match="subscribe_mission_clock"):
+        pair.sub.latest_mission_clock()
+    pair.sub.subscribe_mission_clock(got.append)
+    assert pair.sub.latest_mission_clock() is None
+    key = pair.pub.keys.mission_clock()
+    pair.settle(key)
+    pair.pub.publish_mission_clock(MissionClock(100.0, epoch=2))
+    assert pair.eventually(lambda: len(got) == 1)
+    assert pair.sub.latest_mission_clock() == MissionClock(100.0, epoch=2)
+    # An older and an equal epoch reach the callback but do not replace the clock held.
+    pair.pub.publish_mission_clock(MissionClock(50.0, epoch=1))
+    pair.pub.publish_mission_clock(MissionClock(70.0, epoch=2))
+    bad = bytearray(wire.encode_mission_clock(MissionClock(1.0, epoch=9)))
+    bad[2] = wire.VERSION + 1
+    pair.pub._put(key, bytes(bad), Topic.MISSION_CLOCK)  # another wire version
+    pair.pub._put(key, wire.encode_state(sample_state(1, 0)), Topic.MISSION_CLOCK)  # a state
+    pair.pub.publish_mission_clock(MissionClock(130.0, epoch=3))
+    assert pair.eventually(lambda: len(got) == 4 and pair.sub.stats().rejected == 2)
+    assert [c.epoch for c in got] == [2, 1, 2, 3]
+    assert pair.sub.latest_mission_clock() == MissionClock(130.0, epoch=3)
+    assert "expected a mission_clock message, got vehicle_state" in pair.sub.stats().last_error
+
+
+def test_a_late_subscriber_gets_the_clock_from_the_beacons_re_publication(pair: Pair) -> None:
+    clock = MissionClock(42.25, epoch=1)
+
+    async def late() -> MissionClock | None:
+        beacon = MissionClockBeacon(pair.pub, period_s=0.1, max_wall_s=10.0)
+        beacon.start(clock)  # nobody subscribed yet: this publication is lost
+        try:
+            await asyncio.sleep(0.05)
+            pair.sub.subscribe_mission_clock()
+            assert pair.sub.latest_mission_clock() is None
+            assert await asyncio.to_thread(
+                pair.eventually, lambda: pair.sub.latest_mission_clock() is not None)
+            return pair.sub.latest_mission_clock()
+        finally:
+            await beacon.stop()
+            assert beacon.published >= 2
+
+    assert asyncio.run(late()) == clock
+

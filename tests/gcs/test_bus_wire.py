@@ -1,5 +1,6 @@
-"""Wire format, keys and bus config: round trips (hypothesis), refusal of bad values and
-bad bytes (only WireError, never another exception), key layout and config errors."""
+"""Wire format, keys and bus config: round trips (hypothesis; the mission clock included),
+refusal of bad values and bad bytes (only WireError, never another exception), key layout and
+config errors."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from gcs.bus import wire
 from gcs.bus.config import BusConfig, BusConfigError, BusMode
 from gcs.bus.keys import InvalidKeyError, SwarmKeys, Topic, matches
 from gcs.bus.wire import VehicleTrajectory, WireError
+from gcs.model.mission_clock import MAX_EPOCH, MissionClock
 from gcs.model.obstacle import ObstacleState
 from gcs.model.trajectory import Trajectory
 from gcs.model.vehicle import LandedState, VehicleState
@@ -156,7 +158,8 @@ def _good_payloads() -> list[bytes]:
             wire.encode_trajectory(7, traj),
             wire.encode_obstacle(ObstacleState("o1", 1.0, np.ones(3), np.zeros(3), 0.5, 2.0)),
             wire.encode_states("link0", [VehicleState(k, 1.0, np.ones(3), np.zeros(3),
-                                                      mode="OFFBOARD") for k in range(3)])]
+                                                      mode="OFFBOARD") for k in range(3)]),
+            wire.encode_mission_clock(MissionClock(1234.5, epoch=3))]
 
 
 @settings(max_examples=200)
@@ -209,6 +212,33 @@ def test_decode_refuses_nan_reserved_flags_and_disorder_planted_in_valid_bytes()
                     expect=wire.Kind.TRAJECTORY)
 
 
+@given(st.builds(MissionClock, offset_s=finite, epoch=st.integers(0, MAX_EPOCH)))
+def test_mission_clock_round_trip_is_exact(clock: MissionClock) -> None:
+    payload = wire.encode(clock)
+    assert len(payload) == 20
+    back = wire.decode(payload, expect=wire.Kind.MISSION_CLOCK)
+    assert back == clock
+    assert struct.pack("<d", back.offset_s) == struct.pack("<d", clock.offset_s)  # -0.0 too
+
+
+def test_mission_clock_bytes_that_are_wrong_are_refused_by_name() -> None:
+    good = wire.encode_mission_clock(MissionClock(50.0, epoch=2))
+    other_version = good[:2] + bytes([wire.VERSION + 1]) + good[3:]
+    with pytest.raises(WireError, match=f"wire version {wire.VERSION + 1} is not supported"):
+        wire.decode(other_version)
+    with pytest.raises(WireError, match="mission clock: 19 bytes, expected 20"):
+        wire.decode(good[:-1])
+    with pytest.raises(WireError, match="mission clock: 21 bytes, expected 20"):
+        wire.decode(good + b"\0")
+    nan = bytearray(good)
+    struct.pack_into("<d", nan, 12, float("nan"))
+    with pytest.raises(WireError, match="offset_s nan must be finite"):
+        wire.decode(bytes(nan))
+    with pytest.raises(WireError, match="expected a mission_clock message, got vehicle_state"):
+        wire.decode(wire.encode_state(VehicleState(1, 0.0, np.zeros(3), np.zeros(3))),
+                    expect=wire.Kind.MISSION_CLOCK)
+
+
 def test_keys_layout_parse_and_matching() -> None:
     keys = SwarmKeys("tud27")
     assert keys.vehicle_state(3) == "swarm/tud27/vehicle/3/state"
@@ -220,6 +250,13 @@ def test_keys_layout_parse_and_matching() -> None:
     assert keys.obstacle_state("ball-1") == "swarm/tud27/obstacle/ball-1/state"
     assert keys.worker_alive("w0") == "swarm/tud27/worker/w0/alive"
     assert keys.all_of(Topic.VEHICLE_STATE) == "swarm/tud27/vehicle/*/state"
+    assert keys.mission_clock() == "swarm/tud27/mission/clock"
+    assert keys.all_of(Topic.MISSION_CLOCK) == keys.mission_clock()
+    parsed_clock = keys.parse(keys.mission_clock())
+    assert (parsed_clock.topic, parsed_clock.vehicle_id, parsed_clock.name) == (
+        Topic.MISSION_CLOCK, None, None)
+    assert matches("swarm/tud27/**", keys.mission_clock())
+    assert not matches(keys.all_of(Topic.VEHICLE_STATE), keys.mission_clock())
     parsed = keys.parse("swarm/tud27/vehicle/12/trajectory")
     assert (parsed.topic, parsed.vehicle_id) == (Topic.TRAJECTORY, 12)
     assert keys.parse("swarm/tud27/worker/w0/alive").name == "w0"
@@ -229,7 +266,8 @@ def test_keys_layout_parse_and_matching() -> None:
     assert not matches("swarm/*", keys.trajectory(3))
     for bad in ("swarm/other/vehicle/3/state", "swarm/tud27/vehicle/03/state",
                 "swarm/tud27/vehicle/x/state", "swarm/tud27/robot/3/state",
-                "swarm/tud27/vehicle/70000/state"):
+                "swarm/tud27/vehicle/70000/state", "swarm/tud27/mission/time",
+                "swarm/tud27/clock/mission", "swarm/other/mission/clock"):
         with pytest.raises(InvalidKeyError):
             keys.parse(bad)
     for bad_name in ("", "a/b", "a*", "$x", "x" * 65):
