@@ -5,18 +5,21 @@ Runs MPC + APF (gcs.workers.local_worker) for the vehicles ``IDS`` (sysids, e.g.
 (``tcp/127.0.0.1:7447`` by default; another machine's address for a remote worker), reads the
 states, obstacles and other vehicles' trajectories there and publishes its vehicles'
 trajectories. Its vehicles' global references come from the plan file (plan time τ) and the
-mission offset (shared time = τ + offset): ``--offset`` if known in advance, else the first
-line on stdin, ``{"offset_s": ...}`` — how ``gcs fly`` hands it over once the fleet has taken
-off. It needs the scenario file (separation, static obstacles) but no clock: it plans at the
-time stamps of the states. Prints ``{"event": "ready", ...}`` once subscribed and declared
-alive, ``{"event": "stopped", ...}`` with its statistics on SIGTERM/SIGINT.
+mission clock (shared time = τ + offset): ``--offset`` if known in advance, else the mission
+clock that the ground station publishes on ``swarm/<fleet>/mission/clock`` once the fleet has
+taken off — the worker waits for it at most ``--clock-timeout`` seconds, and a clock of a
+higher epoch later re-shifts its references. It needs the scenario file (separation, static
+obstacles) but no clock of its own: it plans at the time stamps of the states. Prints
+``{"event": "loaded", ...}`` once the bus is open, ``{"event": "ready", ...}`` once it has the
+clock, is subscribed and declared alive, ``{"event": "stopped", ...}`` with its statistics on
+SIGTERM/SIGINT. With ``--stdin-lifeline`` (how ``gcs fly`` starts its workers) it also stops
+when its stdin closes.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import signal
 import sys
 import threading
@@ -28,10 +31,14 @@ from gcs.bus import BusConfig, BusMode
 from gcs.bus.zenoh_bus import ZenohBus
 from gcs.config import load_scenario
 from gcs.errors import UserError
-from gcs.workers.local_worker import DEFAULT_RATE_HZ, LocalWorker, run_worker
-from gcs.workers.plan_file import load_references, shifted
+from gcs.model.mission_clock import MissionClock
+from gcs.model.trajectory import Trajectory
+from gcs.workers.local_worker import DEFAULT_RATE_HZ, LocalWorker, WorkerStats, run_worker
+from gcs.workers.mission_clock import ClockedPlan, wait_for_clock
+from gcs.workers.plan_file import load_references
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_CLOCK_TIMEOUT_S = 120.0
 
 
 def parse_ids(text: str) -> list[int]:
@@ -56,7 +63,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", default=DEFAULT_ENDPOINT,
                    help="Zenoh endpoint of the ground station's router (default %(default)s)")
     p.add_argument("--offset", type=float, default=None,
-                   help="mission offset, shared s (default: read {\"offset_s\": ...} on stdin)")
+                   help="mission offset, shared s (default: the mission clock on the bus)")
+    p.add_argument("--clock-timeout", type=float, default=DEFAULT_CLOCK_TIMEOUT_S,
+                   help="wall seconds to wait for the mission clock on the bus "
+                        "(default %(default)s)")
+    p.add_argument("--stdin-lifeline", action="store_true",
+                   help="stop when stdin closes (gcs fly starts its workers so)")
     p.add_argument("--speedup", type=float, default=1.0,
                    help="simulated seconds per wall second of the flight (default 1)")
     p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ,
@@ -65,18 +77,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="stop after this many wall seconds (default one day)")
 
 
-def _offset(args: argparse.Namespace) -> float:
-    if args.offset is not None:
-        value = args.offset
-    else:
-        line = sys.stdin.readline()
-        try:
-            value = float(json.loads(line)["offset_s"])
-        except (ValueError, KeyError, TypeError):
-            raise UserError(f"stdin: expected {{\"offset_s\": NUMBER}}, got {line!r}") from None
-    if not math.isfinite(value):
-        raise UserError(f"mission offset {value!r} must be finite")
-    return value
+def _fixed_clock(args: argparse.Namespace) -> MissionClock | None:
+    """The ``--offset`` clock (epoch 0: never re-shifted), None to take it from the bus."""
+    if args.offset is None:
+        return None
+    try:
+        return MissionClock(args.offset, epoch=0)
+    except ValueError:
+        raise UserError(f"--offset {args.offset!r}: must be a finite number of seconds") from None
 
 
 def _stop_on_eof(stop: threading.Event) -> None:
@@ -91,6 +99,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--rate {args.rate!r}: must be in (0, 100] Hz")
     if not (np.isfinite(args.speedup) and args.speedup > 0):
         raise UserError(f"--speedup {args.speedup!r}: must be a positive number")
+    if not (np.isfinite(args.clock_timeout) and args.clock_timeout > 0):
+        raise UserError(f"--clock-timeout {args.clock_timeout!r}: must be a positive number")
+    fixed = _fixed_clock(args)
     scenario = load_scenario(args.scenario)
     ids = parse_ids(args.vehicles)
     unknown = sorted(set(ids) - set(scenario.fleet.sysids))
@@ -104,14 +115,25 @@ def run(args: argparse.Namespace) -> int:
                 for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         print(json.dumps({"event": "loaded", "vehicles": ids}), flush=True)
-        offset = _offset(args)
-        if args.offset is None:  # started by gcs fly: its end closes our stdin
+        if args.stdin_lifeline:  # started by gcs fly: its end closes our stdin
             threading.Thread(target=_stop_on_eof, args=(stop,), daemon=True).start()
-        refs = {s: shifted(plan[s], offset) for s in ids}
-        worker = LocalWorker(refs, scenario.separation, scenario.world.obstacles)
-        stats = run_worker(worker, bus, name, stop, args.rate, args.speedup, args.max_wall_s,
-                           on_ready=lambda: print(json.dumps({"event": "ready", "name": name,
-                                                              "vehicles": ids}), flush=True))
+        clock = fixed or wait_for_clock(bus, args.clock_timeout, stop)
+        stats = WorkerStats()
+        if clock is not None:
+            clocked = ClockedPlan(plan, clock)
+            worker = LocalWorker(clocked.references(), scenario.separation,
+                                 scenario.world.obstacles)
+            if fixed is None:  # a clock of a higher epoch re-shifts the references
+
+                def rebase(refs: dict[int, Trajectory]) -> None:
+                    worker.references = refs
+
+                clocked.follow_on(bus, rebase)
+            ready = {"event": "ready", "name": name, "vehicles": ids,
+                     "offset_s": clock.offset_s, "epoch": clock.epoch}
+            stats = run_worker(worker, bus, name, stop, args.rate, args.speedup,
+                               args.max_wall_s, on_ready=lambda: print(json.dumps(ready),
+                                                                       flush=True))
         rejected = bus.stats().rejected
     finally:
         bus.close()

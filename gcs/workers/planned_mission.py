@@ -9,11 +9,13 @@ discovered and through preflight):
    ``workers`` ``gcs worker`` processes (contiguous groups of sysids), which load meanwhile;
 2. takes off with the autopilot (arm, takeoff, climb), switches to offboard and glides to the
    plan's position at the end of its climb τ₀;
-3. starts the mission clock: plan time τ is shared time τ + offset. It hands the offset to
-   the workers (their stdin), gives the bridge each vehicle's global reference (the plan from
-   τ₀ to the handover, shifted; before it starts the vehicles hold its first point) and starts
-   the moving obstacles on that clock — the plan avoided them at plan times, so their scripted
-   time is plan time; before the mission clock starts they are not published;
+3. starts the mission clock: plan time τ is shared time τ + offset. It publishes the clock
+   on the bus (``swarm/<fleet>/mission/clock``, again every second: a late worker gets it
+   too), where the workers take it from, gives the bridge each vehicle's global reference
+   (the plan from τ₀ to the handover, shifted; before it starts the vehicles hold its first
+   point) and starts the moving obstacles on that clock — the plan avoided them at plan
+   times, so their scripted time is plan time; before the mission clock starts they are not
+   published;
 4. flies: the bridge streams every vehicle's worker trajectory while all are fresh, else
    every vehicle's global reference (fleet-wide: ``gcs.workers.bridge.FleetGuidance``); it
    waits out every formation / waypoint leg and its hold, and measures how far each vehicle
@@ -43,11 +45,13 @@ from gcs.bus.zenoh_bus import ZenohBus
 from gcs.config.types import PhaseKind, Scenario
 from gcs.errors import UserError
 from gcs.global_planning.multi.mission import MissionPlan, MissionStatus, plan_mission
+from gcs.model.mission_clock import MissionClock
 from gcs.model.trajectory import Trajectory
 from gcs.runtime.legs import StraightLinePlanner
 from gcs.runtime.operator import Operator
 from gcs.runtime.waypoints import WaypointMission
 from gcs.workers.bridge import Bridge, Source
+from gcs.workers.mission_clock import MissionClockBeacon
 from gcs.workers.obstacles import ObstaclePublisher
 from gcs.workers.plan_file import save_references, shifted, window
 from gcs.workers.processes import WorkerPool, WorkerStartError, split_ids
@@ -130,6 +134,7 @@ class PlannedMission:
         try:
             bridge = Bridge(self.link, bus, self.sysids)
             obstacles = ObstaclePublisher(bus, self.scenario.world.moving, self.link.clock)
+            beacon = MissionClockBeacon(bus)
             with tempfile.TemporaryDirectory(prefix="gcs-plan-") as tmp:
                 plan_path = Path(tmp) / "plan.npz"
                 save_references(plan_path, {s: window(self.plan.trajectories[k], tau0, tau_end)
@@ -140,11 +145,12 @@ class PlannedMission:
                 starting = asyncio.get_running_loop().run_in_executor(None, pool.start)
                 try:
                     bridge.start()
-                    await self._fly(bridge, obstacles, pool, starting, tau0, tau_end)
+                    await self._fly(bridge, obstacles, beacon, pool, starting, tau0, tau_end)
                 finally:
                     # Never stop a pool while it is still starting (Ctrl-C in the takeoff).
                     await asyncio.gather(starting, return_exceptions=True)
                     await obstacles.stop()
+                    await beacon.stop()
                     await bridge.stop()
                     self.report["worker_stats"] = await asyncio.to_thread(pool.stop)
                     self._finish_report(bridge)
@@ -162,8 +168,9 @@ class PlannedMission:
         return takeoff.t_end_s, _handover_time(self.plan, self.scenario)
 
     # ------------------------------------------------------------ phases
-    async def _fly(self, bridge: Bridge, obstacles: ObstaclePublisher, pool: WorkerPool,
-                   starting: asyncio.Future, tau0: float, tau_end: float) -> None:
+    async def _fly(self, bridge: Bridge, obstacles: ObstaclePublisher,
+                   beacon: MissionClockBeacon, pool: WorkerPool, starting: asyncio.Future,
+                   tau0: float, tau_end: float) -> None:
         plan, sc, clock = self.plan, self.scenario, self.link.clock
         k_takeoff, takeoff = next((k, p) for k, p in enumerate(sc.mission.phases)
                                   if p.kind is PhaseKind.TAKEOFF)
@@ -180,8 +187,9 @@ class PlannedMission:
             self.report["worker_error"] = str(exc)
             workers_up = False
         self.report["worker_pids"] = pool.pids
-        # The mission clock.
+        # The mission clock (one per flight: epoch 1), on the bus for every worker.
         self.offset_s = clock.now_s() + LEAD_S - tau0
+        beacon.start(MissionClock(self.offset_s, epoch=1))
         # Cut at the handover: after it the stream holds each vehicle until the landing.
         refs = {s: shifted(window(plan.trajectories[k], tau0, tau_end), self.offset_s)
                 for k, s in enumerate(self.sysids)}
@@ -190,7 +198,7 @@ class PlannedMission:
         obstacles.start()
         if workers_up:
             try:
-                await asyncio.to_thread(pool.begin, self.offset_s)
+                await asyncio.to_thread(pool.begin)
             except WorkerStartError as exc:
                 log.warning("%s; the bridge falls back to the global plan", exc)
                 self.report["worker_error"] = str(exc)

@@ -1,7 +1,9 @@
 """Worker processes: ``gcs worker`` subprocesses (never forked: Zenoh), each stopped by PID.
 
 :class:`WorkerPool` splits the fleet's sysids into ``count`` contiguous groups, starts one
-``gcs worker`` per group in its own session, waits for each one's ``ready`` line, and on
+``gcs worker`` per group in its own session (stdin a pipe: its lifeline, ``--stdin-lifeline``),
+waits for each one's ``loaded`` line, then — once the mission clock is on the bus, where the
+workers take it from — for each one's ``ready`` line, and on
 :meth:`stop` sends SIGTERM to each PID it started (SIGKILL to that process's own group after a
 grace period) and collects each one's ``stopped`` statistics line.
 """
@@ -58,13 +60,15 @@ class WorkerPool:
     endpoint: str
     rate_hz: float
     speedup: float = 1.0
+    lifeline: bool = True  # the workers stop when their stdin (our pipe) closes
     workers: list[WorkerProcess] = field(default_factory=list)
 
     def command(self, vehicles: list[int]) -> list[str]:
         exe = Path(sys.executable).with_name("gcs")
         return [str(exe), "worker", str(self.scenario_path), "--plan", str(self.plan_path),
                 "--vehicles", ",".join(str(v) for v in vehicles), "--connect", self.endpoint,
-                "--rate", repr(self.rate_hz), "--speedup", repr(self.speedup)]
+                "--rate", repr(self.rate_hz), "--speedup", repr(self.speedup),
+                *(["--stdin-lifeline"] if self.lifeline else [])]
 
     def start(self, timeout_s: float = READY_TIMEOUT_S) -> WorkerPool:
         """Start every worker; return once each has loaded (WorkerStartError otherwise)."""
@@ -83,13 +87,9 @@ class WorkerPool:
             raise
         return self
 
-    def begin(self, offset_s: float, timeout_s: float = READY_TIMEOUT_S) -> None:
-        """Hand every worker the mission offset; return once each is planning."""
-        line = (json.dumps({"offset_s": offset_s}) + "\n").encode()
-        for w in self.workers:
-            assert w.proc.stdin is not None
-            w.proc.stdin.write(line)
-            w.proc.stdin.flush()
+    def begin(self, timeout_s: float = READY_TIMEOUT_S) -> None:
+        """Return once every worker is planning: each has taken the mission clock from the
+        bus (publish it first, e.g. with ``gcs.workers.mission_clock.MissionClockBeacon``)."""
         self._expect("ready", timeout_s)
 
     def _expect(self, event: str, timeout_s: float) -> None:
