@@ -142,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
     walls = np.array(stats.plan_wall_s) if stats.plan_wall_s else np.zeros(1)
     print(json.dumps({"event": "stopped", "name": name, "vehicles": ids, "ticks": stats.ticks,
                       "plans": stats.plans, "fallbacks": stats.fallbacks,
+                      "continued": stats.continued, "reinitialised": stats.reinitialised,
                       "rejected_samples": rejected,
                       "tick_wall_ms_median": round(1e3 * float(np.median(walls)), 3),
                       "tick_wall_ms_p99": round(1e3 * float(np.percentile(walls, 99)), 3)}),
