@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from gcs.link.autopilots.base import AutopilotProfile, CommandSpec, Intent, ParamSpec, Step
-from gcs.link.commands import CommandAccepted, ParamResult
+from gcs.link.commands import CommandAccepted, CommandRejected, MavResult, ParamResult
 from gcs.link.mavlink_env import mavlink
 from gcs.link.stream import Reference
 from gcs.link.telemetry import VehicleTelemetry
@@ -28,6 +28,7 @@ if TYPE_CHECKING:
     from gcs.link.link import GroundLink
 
 FORCE_DISARM_MAGIC = 21196  # COMPONENT_ARM_DISARM param2: disarm even in flight
+OFFBOARD_ATTEMPTS = 4  # switches to offboard tried while the answer is TEMPORARILY_REJECTED
 
 
 class WaitTimeout(TimeoutError):  # noqa: N818
@@ -96,12 +97,28 @@ class Vehicle:
 
     async def start_offboard(self) -> CommandAccepted:
         """Stream first (a hold where it is until a reference arrives), then switch to the
-        profile's offboard mode: PX4 accepts OFFBOARD only with a fresh setpoint."""
+        profile's offboard mode: PX4 accepts OFFBOARD only with a fresh setpoint.
+
+        MAV_RESULT_TEMPORARILY_REJECTED ("valid, but not now: retry later") is what PX4 answers
+        while its last setpoint is older than COM_OF_LOSS_T — a vehicle that has just missed
+        a few setpoints, e.g. on a lossy link. The switch is tried up to
+        :data:`OFFBOARD_ATTEMPTS` times, 3 stream periods apart, while the stream keeps
+        sending; any other rejection, or the last one, raises :class:`CommandRejected`."""
         stream = self.link.stream
         if not stream.streaming(self.sysid):
             stream.enable(self.sysid)
             await asyncio.sleep(1.5 * stream.period_s)
-        return await self.set_mode(self.profile.mode_name(Intent.OFFBOARD))
+        mode = self.profile.mode_name(Intent.OFFBOARD)
+        attempt = 1
+        while True:
+            try:
+                return await self.set_mode(mode)
+            except CommandRejected as exc:
+                if exc.result is not MavResult.TEMPORARILY_REJECTED or \
+                        attempt >= OFFBOARD_ATTEMPTS:
+                    raise
+            attempt += 1
+            await asyncio.sleep(3.0 * stream.period_s)
 
     async def set_message_interval(self, msg_id: int, rate_hz: float) -> CommandAccepted:
         """Ask for ``msg_id`` at ``rate_hz`` (0 = stop it)."""

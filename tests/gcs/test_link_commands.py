@@ -2,6 +2,7 @@
 with a scripted policy (drop, delay, reject): retries, typed results, concurrency."""
 
 import asyncio
+import itertools
 import struct
 
 import pytest
@@ -254,5 +255,65 @@ def test_param_read_of_silent_vehicle_times_out():
             assert len([m for m in peer.inbox if m.get_type() == "PARAM_REQUEST_READ"]) == 3
         finally:
             await teardown(net, tasks, [peer])
+
+    run(scenario())
+
+
+# ------------------------------------------------------------ offboard switch
+@pytest.mark.parametrize(("answers", "switches", "raises"), [
+    ([MavResult.TEMPORARILY_REJECTED] * 2 + [MavResult.ACCEPTED], 3, None),
+    ([MavResult.TEMPORARILY_REJECTED] * 9, 4, MavResult.TEMPORARILY_REJECTED),
+    ([MavResult.DENIED, MavResult.ACCEPTED], 1, MavResult.DENIED),
+])
+def test_offboard_switch_is_retried_only_while_temporarily_rejected(answers, switches, raises):
+    """PX4 answers TEMPORARILY_REJECTED to OFFBOARD while its last setpoint is stale: the
+    switch is tried again (up to 4 times) with the stream running in between; a DENIED (or
+    the last temporary rejection) raises CommandRejected with that result."""
+    from gcs.link import GroundLink, LinkConfig
+
+    async def scenario():
+        link = GroundLink(LinkConfig(connections=("udpin:127.0.0.1:0",), retry=FAST))
+        await link.start()
+        peer = RawPeer(1)
+        to = link.network.transports[0].local_address
+        seen = []
+
+        def policy(msg):
+            if msg.get_type() == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_DO_SET_MODE:
+                seen.append(sum(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+                                for m in peer.inbox))
+                return [ack(msg, answers[len(seen) - 1].value)]
+            return []
+
+        async def telemetry():
+            while True:
+                peer.heartbeat(to)
+                peer.send(mavlink.MAVLink_local_position_ned_message(0, 1, 2, -3, 0, 0, 0), to)
+                await asyncio.sleep(0.05)
+
+        tasks = [asyncio.create_task(responder(peer, to, policy)),
+                 asyncio.create_task(telemetry())]
+        try:
+            await link.wait_for_vehicles(sysids=[1], timeout_s=5)
+            for _ in range(100):
+                if link.telemetry.snapshot(1) is not None and \
+                        link.telemetry.snapshot(1).has_position:
+                    break
+                await asyncio.sleep(0.01)
+            if raises is None:
+                await link.vehicle(1).start_offboard()
+            else:
+                with pytest.raises(CommandRejected) as info:
+                    await link.vehicle(1).start_offboard()
+                assert info.value.result is raises
+        finally:
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            await link.close()
+            peer.close()
+        assert len(seen) == switches
+        assert seen[0] >= 1  # a setpoint before the first switch
+        assert all(b > a for a, b in itertools.pairwise(seen))  # streamed between attempts
 
     run(scenario())
