@@ -78,8 +78,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="simulated seconds per wall second (default: the scenario's)")
     p.add_argument("--tlog", type=Path, default=None, help="record every message to this tlog")
     p.add_argument("--per-process", type=int, default=None,
-                   help=f"simulated vehicles per process, batched (default: up to "
-                        f"{DEFAULT_PER_PROCESS})")
+                   help=f"simulated vehicles per process, batched (default: as few "
+                        f"processes as hold up to {DEFAULT_PER_PROCESS} each, balanced: "
+                        "27 vehicles run as 14 + 13)")
     p.add_argument("--own-origin", action="store_true",
                    help="simulated vehicles start their local frame where they boot; the "
                         "ground station converts with per-vehicle offsets from HOME_POSITION")
@@ -145,8 +146,16 @@ def sim_launch(scenario: Scenario, args: argparse.Namespace) -> FleetLaunch:
     elif fleet.scheme is LinkScheme.EXPLICIT:
         raise UserError(f"{scenario.path}: fleet.link.scheme = \"explicit\" needs --no-sim "
                         "(the simulator runs the per_vehicle and shared schemes)")
-    per = args.per_process or min(fleet.count, DEFAULT_PER_PROCESS)
+    per = args.per_process or balanced_per_process(fleet.count)
     return FleetLaunch(fleet.count, first, fleet.spawn_ned_m, per, shared, args.own_origin)
+
+
+def balanced_per_process(count: int, most: int = DEFAULT_PER_PROCESS) -> int:
+    """Vehicles per sim process: the fewest processes that hold ``most`` each, filled evenly
+    (27 → 14 + 13, not 25 + 2: on a busy machine a process gets about a fair share of a core,
+    so the heaviest process is the one that falls behind real time)."""
+    processes = -(-count // most)
+    return -(-count // processes)
 
 
 def link_config(scenario: Scenario, args: argparse.Namespace,

@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gcs.commands.fly import balanced_per_process
 from gcs.model.geometry import Box
 from gcs.model.separation import SeparationSpec
 from gcs.model.world import Bounds, World
@@ -151,3 +152,17 @@ def test_supervisor_reports_a_fleet_that_cannot_start_in_one_line_and_leaves_not
     finally:
         sup.stop()
         blocker.close()
+
+
+@settings(max_examples=200)
+@given(st.integers(1, 2000), st.integers(1, 60))
+def test_sim_processes_are_the_fewest_that_fit_and_evenly_filled(count, most):
+    per = balanced_per_process(count, most)
+    processes = -(-count // per)
+    assert per <= most
+    assert processes == -(-count // most)  # no more processes than needed
+    sizes = [min(per, count - k * per) for k in range(processes)]
+    assert sum(sizes) == count
+    assert max(sizes) - min(sizes) <= processes  # even: the last is not a remainder of 2
+    assert balanced_per_process(27) == 14
+    assert balanced_per_process(100) == 25
