@@ -131,8 +131,15 @@ def test_offboard_loss_holds_position_then_resumes_or_lands(vehicle, client):
     assert hb.base_mode & ARMED
     # Setpoints come back: PX4's mode fallback clears, Offboard resumes.
     nxt = (3.0, 1.0, -3.0)
-    stream(c, sysid, nxt, lambda m: True, 0.5)
-    assert custom_mode(c, sysid, OFFBOARD) is not None
+
+    def in_offboard(_lpn) -> bool:  # the newest HEARTBEAT seen while streaming says OFFBOARD
+        hb = c.last.get("HEARTBEAT")
+        return hb is not None and hb.get_srcSystem() == sysid and hb.custom_mode == OFFBOARD
+
+    # Keep streaming while waiting: at speedup 4, COM_OF_LOSS_T is 0.25 s of wall time, so a
+    # client that stops to wait for the heartbeat can lose Offboard again before it sees it.
+    stream(c, sysid, nxt, in_offboard, 3.0)
+    assert in_offboard(None)
     assert near(nxt, 0.15)(stream(c, sysid, nxt, near(nxt, 0.15), 6.0))
     # COM_OBL_RC_ACT = 4: Land on offboard loss.
     c.mav.param_set_send(sysid, 1, b"COM_OBL_RC_ACT", _int_wire(4), mavlink.MAV_PARAM_TYPE_INT32)
