@@ -89,7 +89,9 @@ def vehicle_parser() -> argparse.ArgumentParser:
     p.add_argument("--tick-hz", type=float, default=100.0,
                    help="autopilot/telemetry loop rate, simulated time")
     p.add_argument("--stats-json", type=Path, default=None,
-                   help="write loop timing and counters here on exit")
+                   help="write loop timing and counters here on exit; '{instance}' in the "
+                        "path becomes the first instance (sim-fleet -- --stats-json "
+                        "DIR/sim-{instance}.json gives each process its own file)")
     p.add_argument("--run-for", type=float, default=None, help="stop after this many wall s")
     p.add_argument("--nice", type=int, default=0, metavar="N",
                    help="lower this process's CPU priority by N (os.nice, 0-19) so that a "
@@ -178,7 +180,8 @@ def _run_vehicles(args: argparse.Namespace, stop: _StopFlag) -> int:
         host.close()
         if args.stats_json is not None:
             report = {"loop": host.stats.summary(host.count), "vehicles": host.counters()}
-            args.stats_json.write_text(json.dumps(report, indent=1), encoding="utf-8")
+            path = Path(str(args.stats_json).replace("{instance}", str(args.instance)))
+            path.write_text(json.dumps(report, indent=1), encoding="utf-8")
     return 0
 
 

@@ -82,3 +82,14 @@ def test_nice_lowers_the_vehicle_process_priority():
     finally:
         proc.terminate()
         proc.wait(10)
+
+
+def test_stats_json_path_names_the_instance(tmp_path):
+    import json
+
+    assert vehicle_main(["--instance", "63", "--count", "2", "--run-for", "0.4",
+                         "--stats-json", str(tmp_path / "sim-{instance}.json")]) == 0
+    report = json.loads((tmp_path / "sim-63.json").read_text())
+    assert report["loop"]["vehicles"] == 2
+    assert report["loop"]["ticks"] > 0
+    assert "behind_p99_s" in report["loop"]
