@@ -28,7 +28,12 @@ from sim_vehicle.clock import SimClock
 from sim_vehicle.core import Target, VehicleBank
 from sim_vehicle.params import AirframeParams
 
-MAX_CATCH_UP_S = 0.5
+# A process that falls behind catches up (the vehicles keep flying their last targets through
+# the gap, as separate hardware would) up to this much simulated time; beyond it the bank jumps.
+# 0.5 s skipped 1.77 s in one tud27 run beside two busy loops (stalls of up to 1.3 s), freezing
+# vehicles in time while their neighbours in another process flew on; at 2 s nothing was skipped
+# in the same setting (docs/demo.md).
+MAX_CATCH_UP_S = 2.0
 LATENESS_SAMPLES = 200_000
 
 
