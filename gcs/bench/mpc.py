@@ -28,7 +28,6 @@ import os
 import platform
 import time
 
-import cvxpy as cp
 import numpy as np
 
 from gcs.bench.stats import MAX, MEDIAN, percentiles
@@ -90,8 +89,20 @@ def _solver_options(params: MpcParams, solver_name: str) -> dict:
     return {}
 
 
+def _cvxpy():
+    """cvxpy, the peer (the ``bench`` extra): imported when a peer runs, so the module (and its
+    summaries, which the tests check) imports without it."""
+    try:
+        import cvxpy
+    except ImportError as exc:
+        raise UserError("gcs bench mpc needs cvxpy for its peers: pip install -e '.[bench]'") \
+            from exc
+    return cvxpy
+
+
 def cvxpy_rebuilt(params: MpcParams, rec: QpRecord, solver_name: str) -> np.ndarray:
     """The same QP written the straightforward way (a loop over steps), built from scratch."""
+    cp = _cvxpy()
     a_mat, b_mat, q, r, q_n = _constant_data(params)
     n, n_pl = params.horizon_steps, params.max_planes_per_step
     ref = np.hstack([rec.problem.ref_pos_ned_m, rec.problem.ref_vel_ned_m_s])
@@ -120,6 +131,7 @@ class CvxpyDpp:
     """The same QP with cvxpy Parameters (DPP): compiled once, parameters set per step."""
 
     def __init__(self, params: MpcParams) -> None:
+        cp = _cvxpy()
         t0 = time.perf_counter()
         self.params = params
         a_mat, b_mat, q, _r, q_n = _constant_data(params)  # R = r_acc·I, used as a scalar
