@@ -50,14 +50,25 @@ def shortcut(path_ned_m: np.ndarray, checker: ValidityChecker) -> np.ndarray:
     return p[out]
 
 
-def densify(path_ned_m: np.ndarray, spacing_m: float) -> np.ndarray:
-    """The same polyline with extra vertices so no segment is longer than ``spacing_m``."""
+def densify(path_ned_m: np.ndarray, spacing_m: float,
+            checker: ValidityChecker | None = None) -> np.ndarray:
+    """The same polyline with extra vertices so no segment is longer than ``spacing_m``.
+
+    With ``checker``, a segment whose pieces are not all accepted stays whole. A segment that
+    corner pulling left touching the clearance boundary (margin ~0) can have pieces whose
+    computed margin is a rounding error below 0; splitting it would hand the next round an
+    "invalid" input segment (hypothesis found one: seed 654 of test_smoothing)."""
     p = as_points(path_ned_m)
     pieces = [p[:1]]
     for a, b in itertools.pairwise(p):
         n = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing_m)))
         t = np.arange(1, n + 1)[:, None] / n
-        pieces.append(a + t * (b - a))
+        split = a + t * (b - a)
+        if checker is not None and n > 1:
+            starts = np.vstack([a[None], split[:-1]])
+            if not checker.segments_valid(starts, split).all():
+                split = b[None]
+        pieces.append(split)
     return np.vstack(pieces)
 
 
@@ -116,10 +127,10 @@ def smooth_path(path_ned_m: np.ndarray, checker: ValidityChecker, rounds: int = 
     best = drop_collinear(p)
     best = shortcut(best, checker)
     for _ in range(rounds):
-        candidate = pull_corners(densify(best, spacing_m), checker, sweeps)
+        candidate = pull_corners(densify(best, spacing_m, checker), checker, sweeps)
         candidate = shortcut(candidate, checker)
         gain = path_length_m(best) - path_length_m(candidate)
-        if gain > 0:
+        if gain > 0 and checker.segments_valid(candidate[:-1], candidate[1:]).all():
             best = candidate
         if gain < 1e-3:
             break

@@ -99,3 +99,20 @@ def test_drop_collinear_and_invalid_input():
     world = World(BOUNDS, (Box([9.0, 0.0, -6.0], [10.0, 12.0, 0.0]),))
     with pytest.raises(ValueError, match="input segment 0"):
         smooth_path(np.array([[2.0, 2, -3], [18.0, 2, -3]]), ValidityChecker(world, 0.3))
+
+
+def test_smoothing_keeps_clearance_where_a_pulled_corner_touches_the_boundary():
+    """Seed 654 (found by hypothesis in CI): in the third round a segment left touching the
+    clearance boundary split into pieces the checker refused. The result stays valid, shorter
+    than the grid path, and keeps its clearance (0.5 mm oracle)."""
+    world = _forest(654)
+    problem = PlanningProblem(world, [0.6, 0.6, -2.0], [19.4, 11.4, -2.5], clearance_m=0.3)
+    raw = AStarPlanner(resolution_m=0.3).solve(problem)
+    assert raw.solved
+    chk = ValidityChecker(world, 0.3)
+    smooth = smooth_path(raw.path_ned_m, chk)
+    assert chk.segments_valid(smooth[:-1], smooth[1:]).all()
+    assert path_length_m(smooth) < raw.cost_m
+    for a, b in itertools.pairwise(smooth):
+        n = int(np.linalg.norm(b - a) / 5e-4) + 2
+        assert chk.margin(a + np.linspace(0, 1, n)[:, None] * (b - a)).min() >= 0.0
