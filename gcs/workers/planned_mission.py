@@ -139,6 +139,11 @@ class PlannedMission:
                 plan_path = Path(tmp) / "plan.npz"
                 save_references(plan_path, {s: window(self.plan.trajectories[k], tau0, tau_end)
                                             for k, s in enumerate(self.sysids)})
+                # What a worker on another machine needs (docs/demo.md): the router to bridge
+                # to and the plan file to copy (it lives as long as this flight).
+                self.report["bus_endpoint"] = endpoint
+                log.info("swarm bus router on %s (fleet %s); plan file %s", endpoint,
+                         self.scenario.name, plan_path)
                 pool = WorkerPool(self.scenario.path, plan_path,
                                   split_ids(self.sysids, self.n_workers), endpoint,
                                   self.rate_hz, self.link.clock.speedup)

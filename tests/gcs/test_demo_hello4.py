@@ -34,6 +34,7 @@ def test_hello4_planned_mission_through_workers_end_to_end(tmp_path):
     assert summary["landed"] is True
     assert summary["setpoints_refused"] == 0
     planned = summary["planned"]
+    assert planned["bus_endpoint"].startswith("tcp/127.0.0.1:")  # for a remote worker's bridge
     assert planned["plan"]["min_separation_ratio"] >= 1.0  # verified before flying
     flight = planned["flight"]
     assert flight["samples"] > 400  # 20 Hz over the whole flight
