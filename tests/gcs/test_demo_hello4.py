@@ -14,12 +14,9 @@ No-collision criterion asserted (flown telemetry, every pair, every 50 ms sample
 Budget: < 90 s (about 45 s of real-time flight plus start-up).
 """
 
-
-import numpy as np
 import pytest
 
-from gcs.config import load_scenario
-from tests.gcs.test_fly_cli import fly_with_tlog, pid_gone, read_tlog, scenario_copy
+from tests.gcs.test_fly_cli import check_hello4_flown, fly_with_tlog, pid_gone, scenario_copy
 
 pytestmark = pytest.mark.integration
 
@@ -54,18 +51,7 @@ def test_hello4_planned_mission_through_workers_end_to_end(tmp_path):
 
     # Every vehicle reached its slot and its waypoint (fixed assignment: vehicle k → k),
     # landed below the waypoint set and is disarmed — from the tlog's telemetry.
-    sc = load_scenario(path)
-    slots = sc.formation("arch").slots_ned_m
-    waypoints = sc.waypoint_set("beyond").positions_ned_m
-    tracks, armed = read_tlog(tlog)
-    assert sorted(tracks) == list(sc.fleet.sysids)
-    for k, sysid in enumerate(sc.fleet.sysids):
-        track = tracks[sysid]
-        assert np.min(np.linalg.norm(track - slots[k], axis=1)) < SLOT_TOL_M
-        assert np.min(np.linalg.norm(track - waypoints[k], axis=1)) < SLOT_TOL_M
-        assert track[-1][2] > -0.15
-        np.testing.assert_allclose(track[-1][:2], waypoints[k][:2], atol=0.4)
-        assert armed[sysid] is False
+    check_hello4_flown(path, tlog, SLOT_TOL_M)
     errors = {p["name"]: p["max_error_m"] for p in summary["phases"] if p["max_error_m"]}
     assert errors.keys() == {"arch", "beyond"}
     assert max(errors.values()) < SLOT_TOL_M

@@ -56,6 +56,25 @@ def read_tlog(path: Path):
     return {s: np.array(t) for s, t in tracks.items()}, armed
 
 
+def check_hello4_flown(path: Path, tlog: Path, slot_tol_m: float):
+    """From the tlog's telemetry: every vehicle of hello4 (fixed assignment: vehicle k → slot
+    k) came within ``slot_tol_m`` of its "arch" slot and its "beyond" waypoint, ended on the
+    ground below that waypoint and disarmed. Returns (scenario, tracks by sysid)."""
+    sc = load_scenario(path)
+    slots = sc.formation("arch").slots_ned_m
+    waypoints = sc.waypoint_set("beyond").positions_ned_m
+    tracks, armed = read_tlog(tlog)
+    assert sorted(tracks) == list(sc.fleet.sysids)
+    for k, sysid in enumerate(sc.fleet.sysids):
+        track = tracks[sysid]
+        assert np.min(np.linalg.norm(track - slots[k], axis=1)) < slot_tol_m
+        assert np.min(np.linalg.norm(track - waypoints[k], axis=1)) < slot_tol_m
+        assert track[-1][2] > -0.15  # on the ground at the end
+        np.testing.assert_allclose(track[-1][:2], waypoints[k][:2], atol=0.4)  # "below"
+        assert armed[sysid] is False
+    return sc, tracks
+
+
 def pid_gone(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -89,19 +108,9 @@ def test_fly_hello4_end_to_end_in_real_time(tmp_path):
     assert sum(p["wall_s"] for p in summary["phases"]) < 40  # the issue: flies in < 40 s
     assert pid_gone(summary["sim_pid"])
 
-    sc = load_scenario(path)
-    slots = sc.formation("arch").slots_ned_m
-    waypoints = sc.waypoint_set("beyond").positions_ned_m
-    tracks, armed = read_tlog(tlog)
-    assert sorted(tracks) == list(sc.fleet.sysids)
+    sc, tracks = check_hello4_flown(path, tlog, slot_tol_m=0.3)
     for k, sysid in enumerate(sc.fleet.sysids):
-        track = tracks[sysid]
-        np.testing.assert_allclose(track[0], sc.fleet.spawn_ned_m[k], atol=0.1)
-        assert np.min(np.linalg.norm(track - slots[k], axis=1)) < 0.3
-        assert np.min(np.linalg.norm(track - waypoints[k], axis=1)) < 0.3
-        assert track[-1][2] > -0.15  # on the ground at the end
-        np.testing.assert_allclose(track[-1][:2], waypoints[k][:2], atol=0.4)  # "below"
-        assert armed[sysid] is False
+        np.testing.assert_allclose(tracks[sysid][0], sc.fleet.spawn_ned_m[k], atol=0.1)
 
 
 class StderrLines:
