@@ -28,6 +28,7 @@ from gcs.config.types import (
     FormationSpec,
     LinkScheme,
     MissionSpec,
+    OnVehicleLost,
     Phase,
     PhaseKind,
     WaypointSet,
@@ -304,4 +305,4 @@ def build_mission(d: dict[str, Any], fleet: FleetSpec, issues: list[Issue]) -> M
         else:
             spots = _landing_spots(p, fleet, path, issues)
             phases.append(Phase(kind, 0.0, targets_ned_m=spots, spots=p["spots"]))
-    return MissionSpec(tuple(phases))
+    return MissionSpec(tuple(phases), OnVehicleLost(d["on_vehicle_lost"]))

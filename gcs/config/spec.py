@@ -189,8 +189,13 @@ PHASE = Tagged("kind", {
     "land": Table(_SPOTS, doc="land on distinct spots and disarm"),
 })
 
+ON_VEHICLE_LOST = ("continue", "land_all")
+
 MISSION = Table({
     "phases": Field(ListOf(PHASE, min_len=1), "ordered phases", required=True),
+    "on_vehicle_lost": Field(Str(choices=ON_VEHICLE_LOST),
+                             "a vehicle silent past the liveness timeout: continue (the others "
+                             "fly on around its last position) or land_all", default="continue"),
 }, doc="what the fleet does, in order")
 
 CLOCK = Table({

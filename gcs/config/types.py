@@ -117,9 +117,17 @@ class Phase:
     spots: str | None = None
 
 
+class OnVehicleLost(Enum):
+    """What the mission does when a vehicle goes silent past the liveness timeout."""
+
+    CONTINUE = "continue"  # the others fly on around its last known position
+    LAND_ALL = "land_all"  # the mission stops; every vehicle still heard lands
+
+
 @dataclass(frozen=True)
 class MissionSpec:
     phases: tuple[Phase, ...]
+    on_vehicle_lost: OnVehicleLost = OnVehicleLost.CONTINUE
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,7 @@ class NetworkConfig:
     heartbeat_period_s: float = 1.0
     lost_after_s: float = 3.0
     check_period_s: float = 0.1
-    tlog_flush_period_s: float = 1.0
+    tlog_flush_period_s: float = 0.2  # wall seconds: what a SIGKILL may lose
 
     def __post_init__(self) -> None:
         if not 1 <= self.gcs_sysid <= 255:

@@ -3,11 +3,14 @@ Unix time stamp in microseconds — the format pymavlink's ``mavutil.mavlink_con
 ``mavlogdump.py`` and MAVExplorer read.
 
 Writes go to a buffered file on the event loop thread (a few µs per frame); the buffer is
-flushed on :meth:`TlogWriter.flush` (the network calls it once a second) and on close.
+flushed on :meth:`TlogWriter.flush` (the network calls it every 0.2 s, so a SIGKILL loses at
+most that much) and flushed and fsynced on close (the log survives a power cut after a clean
+stop).
 """
 
 from __future__ import annotations
 
+import os
 import struct
 import time
 from pathlib import Path
@@ -40,7 +43,15 @@ class TlogWriter:
             self._file.flush()
 
     def close(self) -> None:
-        if not self._file.closed:
+        """Flush, fsync and close (idempotent)."""
+        if self._file.closed:
+            return
+        try:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        except OSError:  # a full disk: the frames are lost either way; closing still runs
+            pass
+        finally:
             self._file.close()
 
     def __enter__(self) -> TlogWriter:

@@ -29,6 +29,7 @@ from gcs.link.quality import LiveState
 from gcs.model.separation import SeparationSpec
 from gcs.model.vehicle import LandedState
 from gcs.runtime.legs import StraightLinePlanner, check_leg
+from gcs.runtime.members import FleetMembers
 
 if TYPE_CHECKING:
     from gcs.link.link import GroundLink
@@ -47,24 +48,30 @@ class LandingError(RuntimeError):
 
 def plan_landing_spots(positions_ned_m: np.ndarray, separation: SeparationSpec,
                        preferred_ne_m: np.ndarray | None = None, ground_down_m: float = 0.0,
-                       margin_m: float = SPOT_MARGIN_M) -> np.ndarray:
+                       margin_m: float = SPOT_MARGIN_M,
+                       occupied: list[tuple[np.ndarray, float]] = ()) -> np.ndarray:
     """(N, 3) ground spots (NED, down = ``ground_down_m``), pairwise ≥ horizontal separation
-    + ``margin_m`` apart. ``preferred_ne_m`` (N, 2) defaults to straight below each vehicle."""
+    + ``margin_m`` apart. ``preferred_ne_m`` (N, 2) defaults to straight below each vehicle.
+    ``occupied`` holds (centre NE or NED, extra radius m) of places no spot may come near:
+    a lost vehicle, which may have drifted ``extra`` metres from its centre, keeps every spot
+    ≥ horizontal separation + margin + extra away."""
     pos = np.asarray(positions_ned_m, float).reshape(-1, 3)
     want = pos[:, :2] if preferred_ne_m is None else np.asarray(preferred_ne_m, float)
     gap = separation.horizontal_m + margin_m
     spots = np.full((len(pos), 2), np.nan)
-    placed: list[np.ndarray] = []
+    placed: list[tuple[np.ndarray, float]] = [
+        (np.asarray(c, float)[:2], gap + max(0.0, float(extra))) for c, extra in occupied]
     for k in np.argsort(-pos[:, 2], kind="stable"):  # lowest (largest down) first
         spot = _free_spot(want[k], placed, gap)
         spots[k] = spot
-        placed.append(spot)
+        placed.append((spot, gap))
     return np.column_stack([spots, np.full(len(pos), ground_down_m)])
 
 
-def _free_spot(want: np.ndarray, placed: list[np.ndarray], gap: float) -> np.ndarray:
+def _free_spot(want: np.ndarray, placed: list[tuple[np.ndarray, float]],
+               gap: float) -> np.ndarray:
     def free(p: np.ndarray) -> bool:
-        return all(np.hypot(*(p - q)) >= gap for q in placed)
+        return all(np.hypot(*(p - q)) >= need for q, need in placed)
 
     if free(want):
         return want.copy()
@@ -101,9 +108,12 @@ class Operator:
 
     def __init__(self, link: GroundLink, sysids: list[int], separation: SeparationSpec,
                  planner: StraightLinePlanner | None = None,
-                 landing_ne_m: dict[int, np.ndarray] | None = None) -> None:
+                 landing_ne_m: dict[int, np.ndarray] | None = None,
+                 members: FleetMembers | None = None) -> None:
         self.link = link
         self.sysids = list(sysids)
+        # Lost vehicles leave the operator's actions and become places to keep clear of.
+        self.members = members or FleetMembers(link, sysids, separation.vehicle_radius_m)
         self.separation = separation
         self.planner = planner or StraightLinePlanner(vmax_m_s=1.0, amax_m_s2=1.0)
         self.landing_ne_m = landing_ne_m  # the scenario's landing layout, if any
@@ -111,7 +121,7 @@ class Operator:
     def _heard(self) -> list[int]:
         """The vehicles that are heard (not lost): the ones commands can reach."""
         out = []
-        for s in self.sysids:
+        for s in self.members.active:
             route = self.link.network.route(s)
             if route is not None and route.liveness.state is not LiveState.LOST:
                 out.append(s)
@@ -152,7 +162,10 @@ class Operator:
         preferred = None
         if self.landing_ne_m is not None:
             preferred = np.array([self.landing_ne_m.get(s, positions[s][:2]) for s in ids])
-        spots = plan_landing_spots(pos, self.separation, preferred)
+        now = self.link.clock.now_s()
+        occupied = [(c, r - self.separation.vehicle_radius_m)
+                    for _, c, r in self.members.obstacles(now)]
+        spots = plan_landing_spots(pos, self.separation, preferred, occupied=occupied)
         return dict(zip(ids, spots, strict=True))
 
     async def land_all(self, timeout_s: float = 60.0) -> FleetResult:
@@ -178,7 +191,9 @@ class Operator:
     async def _transit(self, positions: dict[int, np.ndarray], above: dict[int, np.ndarray],
                        movers: list[int], timeout_s: float) -> None:
         goals = {s: above[s] if s in movers else positions[s] for s in above}
-        leg = check_leg(positions, goals, self.separation)
+        # A lost vehicle's last position stays where it is in the check (it holds there).
+        still = {-s: c for s, c, _ in self.members.obstacles(self.link.clock.now_s())}
+        leg = check_leg({**positions, **still}, {**goals, **still}, self.separation)
         groups = [movers] if leg.min_ratio >= 1.0 else [[s] for s in movers]
         if len(groups) > 1:
             log.warning("landing transit in step would bring %s to ratio %.2f: one at a time",

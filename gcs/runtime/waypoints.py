@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -25,7 +26,9 @@ from gcs.config.types import Phase, PhaseKind, Scenario
 from gcs.errors import UserError
 from gcs.model.trajectory import Trajectory
 from gcs.runtime.legs import LegPlanner, StraightLinePlanner, check_leg
+from gcs.runtime.members import FleetMembers
 from gcs.runtime.operator import Operator
+from gcs.runtime.takeoff import take_off
 
 if TYPE_CHECKING:
     from gcs.link.link import GroundLink
@@ -33,7 +36,6 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 ARRIVE_TOL_M = 0.3
-CLIMB_TOL_M = 0.3
 SLACK_WALL_S = 15.0  # extra wall time allowed on top of a phase's nominal duration
 # Straight legs are flown at this fraction of the scenario's vmax/amax: the vehicles lag a
 # moving reference by a speed-dependent amount (sim_vehicle: ~0.25 s at 2 m/s), and unequal
@@ -63,16 +65,20 @@ class WaypointMission:
     """Flies ``scenario``'s mission with the vehicles ``sysids`` (sysids[k] = vehicle k)."""
 
     def __init__(self, link: GroundLink, scenario: Scenario, sysids: list[int],
-                 planner: LegPlanner | None = None, operator: Operator | None = None) -> None:
+                 planner: LegPlanner | None = None, operator: Operator | None = None,
+                 members: FleetMembers | None = None) -> None:
         self.link = link
         self.scenario = scenario
         self.sysids = list(sysids)
         p = scenario.planning
         self.planner = planner or StraightLinePlanner(LEG_SPEED_FRACTION * p.vmax_m_s,
                                                       LEG_SPEED_FRACTION * p.amax_m_s2)
-        self.operator = operator or Operator(link, sysids, scenario.separation)
+        self.members = members or FleetMembers(link, sysids, scenario.separation.vehicle_radius_m)
+        self.operator = operator or Operator(link, sysids, scenario.separation,
+                                             members=self.members)
         self.goals: dict[int, np.ndarray] = {}  # the latest targets (fleet NED)
         self.result = MissionResult()
+        self.on_phase: Callable[[PhaseResult], None] | None = None  # after each phase
 
     def _where(self, k: int, phase: Phase) -> str:
         return f"{self.scenario.path}: mission.phases[{k}] ({phase.kind.value})"
@@ -88,6 +94,8 @@ class WaypointMission:
             error = await self._run_phase(k, phase)
             self.result.phases.append(
                 PhaseResult(phase.kind.value, phase.target, time.monotonic() - start, error))
+            if self.on_phase is not None:
+                self.on_phase(self.result.phases[-1])
         return self.result
 
     # ------------------------------------------------------------ checks before flying
@@ -146,22 +154,10 @@ class WaypointMission:
             await asyncio.sleep(self.link.clock.wall_seconds(sim_s))
 
     async def _takeoff(self, phase: Phase) -> float:
-        fleet = self.link.fleet(self.sysids)
-        (await fleet.arm()).raise_first()
-        (await fleet.takeoff(phase.height_m)).raise_first()
-        height = phase.height_m
-        climbed = await fleet.wait_for(
-            lambda s: s.pos_ned_m[2] < -(height - CLIMB_TOL_M) and abs(s.vel_ned_m_s[2]) < 0.3,
-            self._wall(height / 1.0), "climbed to the takeoff height")
-        climbed.raise_first()
         targets = self._takeoff_targets(phase)
-        # Hold the current position, then glide to the nominal climb point in offboard.
-        now = self.link.clock.now_s()
-        starts = {s: self.link.telemetry.snapshot(s).pos_ned_m for s in self.sysids}
-        for s in self.sysids:
-            self.link.vehicle(s).set_reference(Trajectory.hold(now, starts[s], 5.0))
-        (await fleet.start_offboard()).raise_first()
-        error = await self._fly_from(starts, targets, phase.hold_s)
+        error = await take_off(self.link, self.members, phase.height_m, targets, self.planner)
+        self.goals = dict(targets)
+        await self._sleep_sim(phase.hold_s)
         return error
 
     async def _fly_to(self, targets: dict[int, np.ndarray], hold_s: float) -> float:
@@ -170,17 +166,19 @@ class WaypointMission:
     async def _fly_from(self, starts: dict[int, np.ndarray], targets: dict[int, np.ndarray],
                         hold_s: float) -> float:
         clock = self.link.clock
-        refs = self.planner.plan(clock.now_s(), starts, targets)
+        active = [s for s in self.members.active if s in starts]
+        refs = self.planner.plan(clock.now_s(), {s: starts[s] for s in active},
+                                 {s: targets[s] for s in active})
         for s, ref in refs.items():
             self.link.vehicle(s).set_reference(ref)
         self.goals = dict(targets)
-        duration = max(self._leg_end(r) for r in refs.values()) - clock.now_s()
-        arrived = await self.link.fleet(self.sysids).wait_for(
+        duration = max((self._leg_end(r) for r in refs.values()), default=clock.now_s())
+        arrived = await self.members.wait_for(
             lambda s: np.linalg.norm(s.pos_ned_m - targets[s.sysid]) < ARRIVE_TOL_M,
-            self._wall(max(duration, 0.0)), "arrived")
+            self._wall(max(duration - clock.now_s(), 0.0)), "arrived")
         arrived.raise_first()
-        error = max(float(np.linalg.norm(self.link.telemetry.snapshot(s).pos_ned_m - targets[s]))
-                    for s in self.sysids)
+        error = max((float(np.linalg.norm(self.link.telemetry.snapshot(s).pos_ned_m - targets[s]))
+                     for s in self.members.active), default=float("nan"))
         await self._sleep_sim(hold_s)
         return error
 

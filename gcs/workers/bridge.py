@@ -1,8 +1,8 @@
 """Link ↔ bus: vehicle states out, local trajectories in (on the link's event loop).
 
 Out: every ``period`` (default 20 Hz of shared time) each vehicle's latest telemetry becomes a
-:class:`~gcs.model.vehicle.VehicleState` on the bus (``publish_state``); the same
-positions are recorded (:class:`FlightRecord`) for the flown-separation report.
+:class:`~gcs.model.vehicle.VehicleState` on the bus (``publish_state``); a lost vehicle is
+dropped (:meth:`Bridge.drop`): its states stop and it leaves the fleet's choice.
 
 In: a worker's trajectory for vehicle ``id`` goes into that vehicle's
 :class:`GuidedReference`, which the link's setpoint stream samples at send time. Which
@@ -26,7 +26,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -90,6 +90,12 @@ class FleetGuidance:
     def join(self, guided: GuidedReference) -> None:
         self.members.append(guided)
         self._plan_end_s = max(self._plan_end_s, guided.global_ref.t_end_s)
+
+    def leave(self, guided: GuidedReference) -> None:
+        """``guided`` no longer counts in the fleet's choice (its vehicle was lost)."""
+        if guided in self.members:
+            self.members.remove(guided)
+            self.arrived = True  # decide again at the next send
 
     def fresh(self, guided: GuidedReference, t_s: float) -> Trajectory | None:
         """``guided``'s newest local trajectory if it is fresh at ``t_s``, else None."""
@@ -172,19 +178,6 @@ class GuidedReference:
         return self.global_ref.sample(t_s)
 
 
-@dataclass
-class FlightRecord:
-    """Positions of every vehicle at the bridge's ticks (shared-clock seconds, NED)."""
-
-    t_s: list[float] = field(default_factory=list)
-    pos_ned_m: list[np.ndarray] = field(default_factory=list)  # (N, 3) per tick, NaN unknown
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        if not self.t_s:
-            return np.zeros(0), np.zeros((0, 0, 3))
-        return np.array(self.t_s), np.stack(self.pos_ned_m)
-
-
 class Bridge:
     """Publishes states of ``sysids`` and routes their trajectories into guided references."""
 
@@ -196,7 +189,6 @@ class Bridge:
         self.guided: dict[int, GuidedReference] = {}
         self.fleet = FleetGuidance()
         self.history: list[GuidedReference] = []  # every one installed (for the report)
-        self.record = FlightRecord()
         self.received = 0
         self._task: asyncio.Task | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -224,6 +216,16 @@ class Bridge:
             self.history.append(guided)
             self.link.vehicle(sysid).set_reference(guided)
 
+    def drop(self, sysid: int) -> None:
+        """A lost vehicle: no more states of it on the bus (its last one would be carried on
+        at its last velocity), no more trajectories for it, and it leaves the fleet's choice
+        between local trajectories and the plan."""
+        if sysid in self.sysids:
+            self.sysids.remove(sysid)
+        guided = self.guided.pop(sysid, None)
+        if guided is not None:
+            self.fleet.leave(guided)
+
     def release(self) -> None:
         """Stop installing worker trajectories (another phase owns the references now)."""
         self.guided.clear()
@@ -250,19 +252,14 @@ class Bridge:
 
     # ------------------------------------------------------------ states out
     def publish_states(self) -> None:
-        """Publish every vehicle's latest state; record all positions carried to one instant
-        (each snapshot moved to now at its velocity: raw latest samples mix instants)."""
-        now = self.link.clock.now_s()
-        row = np.full((len(self.sysids), 3), math.nan)
-        for k, sysid in enumerate(self.sysids):
+        """Publish every vehicle's latest state (the flown figures are recorded by the mission
+        layer from every telemetry message, :mod:`gcs.mission.flown`)."""
+        for sysid in list(self.sysids):
             snap = self.link.telemetry.snapshot(sysid)
             if (snap is None or not snap.has_position or not math.isfinite(snap.t_s)
                     or not np.all(np.isfinite(snap.vel_ned_m_s))):
                 continue
-            row[k] = snap.pos_ned_m + snap.vel_ned_m_s * (now - snap.t_s)
             self.bus.publish_state(snap.to_vehicle_state())
-        self.record.t_s.append(now)
-        self.record.pos_ned_m.append(row)
 
     async def _run(self) -> None:
         wall = self.link.clock.wall_seconds(self.period_s)

@@ -11,6 +11,7 @@ at constant velocity over the MPC horizon.
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 
 from gcs.bus import SwarmBus
 from gcs.clock import SharedClock
@@ -36,8 +37,10 @@ class ObstaclePublisher(PeriodicTask):
     plan avoided them at plan times); the states carry shared-clock time stamps."""
 
     def __init__(self, bus: SwarmBus, obstacles: tuple[MovingObstacle, ...],
-                 clock: SharedClock, period_s: float = OBSTACLE_PERIOD_S) -> None:
+                 clock: SharedClock, period_s: float = OBSTACLE_PERIOD_S,
+                 extra: Callable[[float], list[ObstacleState]] | None = None) -> None:
         self.bus, self.obstacles, self.clock = bus, obstacles, clock
+        self.extra = extra  # more obstacles observed at shared time t (e.g. lost vehicles)
         self.period_s = period_s
         self.offset_s = 0.0
         self.published = 0
@@ -46,6 +49,9 @@ class ObstaclePublisher(PeriodicTask):
         t = self.clock.now_s()
         for o in self.obstacles:
             self.bus.publish_obstacle(observe(o, t, self.offset_s))
+            self.published += 1
+        for state in self.extra(t) if self.extra is not None else ():
+            self.bus.publish_obstacle(state)
             self.published += 1
 
     def start(self) -> None:

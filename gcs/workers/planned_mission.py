@@ -34,6 +34,7 @@ import math
 import socket
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -46,24 +47,23 @@ from gcs.config.types import PhaseKind, Scenario
 from gcs.errors import UserError
 from gcs.global_planning.multi.mission import MissionPlan, MissionStatus, plan_mission
 from gcs.model.mission_clock import MissionClock
-from gcs.model.trajectory import Trajectory
+from gcs.model.obstacle import ObstacleState
 from gcs.runtime.legs import StraightLinePlanner
+from gcs.runtime.members import FleetMembers
 from gcs.runtime.operator import Operator
+from gcs.runtime.takeoff import take_off
 from gcs.runtime.waypoints import WaypointMission
 from gcs.workers.bridge import Bridge, Source
 from gcs.workers.mission_clock import MissionClockBeacon
 from gcs.workers.obstacles import ObstaclePublisher
 from gcs.workers.plan_file import save_references, shifted, window
 from gcs.workers.processes import WorkerPool, WorkerStartError, split_ids
-from gcs.workers.report import flight_report
 
 if TYPE_CHECKING:
     from gcs.link.link import GroundLink
 
 log = logging.getLogger(__name__)
 
-CLIMB_TOL_M = 0.3
-ARRIVE_TOL_M = 0.3
 LEAD_S = 1.0  # shared seconds between handing out the offset and the mission clock's τ₀
 SLACK_WALL_S = 15.0
 DEFAULT_WORKERS = 2
@@ -108,12 +108,16 @@ class PlannedMission:
 
     def __init__(self, link: GroundLink, scenario: Scenario, sysids: list[int],
                  operator: Operator | None = None, workers: int = DEFAULT_WORKERS,
-                 rate_hz: float = DEFAULT_RATE_HZ, plan: MissionPlan | None = None) -> None:
+                 rate_hz: float = DEFAULT_RATE_HZ, plan: MissionPlan | None = None,
+                 members: FleetMembers | None = None) -> None:
         self.link, self.scenario, self.sysids = link, scenario, list(sysids)
-        self.operator = operator or Operator(link, sysids, scenario.separation)
+        self.members = members or FleetMembers(link, sysids, scenario.separation.vehicle_radius_m)
+        self.operator = operator or Operator(link, sysids, scenario.separation,
+                                             members=self.members)
         self.n_workers, self.rate_hz = workers, rate_hz
         self.plan = plan
         self.result = PlannedResult()
+        self.on_phase: Callable[[PlannedPhase], None] | None = None  # after each phase
         self.report: dict = {}
         self.offset_s = math.nan
         p = scenario.planning
@@ -133,7 +137,8 @@ class PlannedMission:
                                  listen=(endpoint,)))
         try:
             bridge = Bridge(self.link, bus, self.sysids)
-            obstacles = ObstaclePublisher(bus, self.scenario.world.moving, self.link.clock)
+            obstacles = ObstaclePublisher(bus, self.scenario.world.moving, self.link.clock,
+                                          extra=self._lost_obstacles)
             beacon = MissionClockBeacon(bus)
             with tempfile.TemporaryDirectory(prefix="gcs-plan-") as tmp:
                 plan_path = Path(tmp) / "plan.npz"
@@ -181,9 +186,10 @@ class PlannedMission:
                                   if p.kind is PhaseKind.TAKEOFF)
         start = time.monotonic()
         log.info("phase %d: takeoff", k_takeoff)
-        await self._takeoff(takeoff.height_m, {s: plan.trajectories[k].sample(tau0).pos_ned_m
-                                               for k, s in enumerate(self.sysids)})
-        self.result.phases.append(PlannedPhase("takeoff", None, time.monotonic() - start))
+        await take_off(self.link, self.members, takeoff.height_m,
+                       {s: plan.trajectories[k].sample(tau0).pos_ned_m
+                        for k, s in enumerate(self.sysids)}, self.glide)
+        self._phase_done(PlannedPhase("takeoff", None, time.monotonic() - start))
         try:
             await starting  # the workers have loaded
             workers_up = True
@@ -198,7 +204,10 @@ class PlannedMission:
         # Cut at the handover: after it the stream holds each vehicle until the landing.
         refs = {s: shifted(window(plan.trajectories[k], tau0, tau_end), self.offset_s)
                 for k, s in enumerate(self.sysids)}
-        bridge.guide(refs)
+        bridge.guide({s: refs[s] for s in self.members.active})
+        for lost in self.members.lost.values():  # lost in the takeoff
+            bridge.drop(lost.sysid)
+        self.members.on_lost(lambda lost: bridge.drop(lost.sysid))
         obstacles.offset_s = self.offset_s
         obstacles.start()
         if workers_up:
@@ -216,8 +225,7 @@ class PlannedMission:
             log.info("phase %d: %s %s", leg.phase, leg.kind, leg.target)
             await self._until(leg.t_end_s + phase.hold_s - 0.2)
             error = self._error_at(leg.t_end_s)
-            self.result.phases.append(PlannedPhase(leg.kind, leg.target,
-                                                   time.monotonic() - start, error))
+            self._phase_done(PlannedPhase(leg.kind, leg.target, time.monotonic() - start, error))
         start = time.monotonic()
         await self._until(tau_end)
         bridge.release()
@@ -232,27 +240,12 @@ class PlannedMission:
             (await self.operator.land_all(timeout_s=clock.wall_seconds(30.0)
                                           + SLACK_WALL_S)).raise_first()
             self.result.landed = True
-            self.result.phases.append(PlannedPhase("land", None, time.monotonic() - start))
+            self._phase_done(PlannedPhase("land", None, time.monotonic() - start))
 
-    async def _takeoff(self, height_m: float, climb_to: dict[int, np.ndarray]) -> None:
-        fleet, clock = self.link.fleet(self.sysids), self.link.clock
-        (await fleet.arm()).raise_first()
-        (await fleet.takeoff(height_m)).raise_first()
-        (await fleet.wait_for(
-            lambda s: s.pos_ned_m[2] < -(height_m - CLIMB_TOL_M) and abs(s.vel_ned_m_s[2]) < 0.3,
-            clock.wall_seconds(height_m) + SLACK_WALL_S, "climbed to the takeoff height")
-         ).raise_first()
-        now = clock.now_s()
-        here = {s: self.link.telemetry.snapshot(s).pos_ned_m for s in self.sysids}
-        for s in self.sysids:
-            self.link.vehicle(s).set_reference(Trajectory.hold(now, here[s], 5.0))
-        (await fleet.start_offboard()).raise_first()
-        refs = self.glide.plan(clock.now_s(), here, climb_to)
-        for s, ref in refs.items():
-            self.link.vehicle(s).set_reference(ref)
-        wall = clock.wall_seconds(self.glide.duration_s(here, climb_to)) + SLACK_WALL_S
-        (await fleet.wait_for(lambda s: np.linalg.norm(s.pos_ned_m - climb_to[s.sysid])
-                              < ARRIVE_TOL_M, wall, "at the plan's start")).raise_first()
+    def _phase_done(self, phase: PlannedPhase) -> None:
+        self.result.phases.append(phase)
+        if self.on_phase is not None:
+            self.on_phase(phase)
 
     async def _until(self, tau_s: float) -> None:
         """Sleep until plan time ``tau_s`` on the mission clock."""
@@ -261,20 +254,25 @@ class PlannedMission:
         if delay > 0:
             await asyncio.sleep(delay)
 
+    def _lost_obstacles(self, t_s: float) -> list[ObstacleState]:
+        """The lost vehicles as the solids the workers keep clear of (growing with drift)."""
+        zero = np.zeros(3)
+        return [ObstacleState(f"lost-vehicle-{k.sysid}", t_s, k.base_ned_m, zero, k.radius_m,
+                              k.height_m)
+                for k in self.members.keep_out(t_s, self.scenario.separation)]
+
     def _error_at(self, tau_s: float) -> float:
         """Worst distance [m] of a vehicle from its plan position at ``tau_s`` (its target)."""
         worst = 0.0
         for k, s in enumerate(self.sysids):
+            if s in self.members.lost:
+                continue
             target = self.plan.trajectories[k].sample(tau_s).pos_ned_m
             snap = self.link.telemetry.snapshot(s)
             worst = max(worst, float(np.linalg.norm(snap.pos_ned_m - target)))
         return worst
 
     def _finish_report(self, bridge: Bridge) -> None:
-        t, pos = bridge.record.arrays()
-        moving_from = self.offset_s if math.isfinite(self.offset_s) else math.inf
-        self.report["flight"] = flight_report(t, pos, self.scenario.separation,
-                                              self.scenario.world, self.offset_s, moving_from)
         samples = {Source.LOCAL: 0, Source.GLOBAL: 0}
         for guided in bridge.history:
             for k, v in guided.samples.items():
@@ -306,5 +304,7 @@ def make_mission(link: GroundLink, scenario: Scenario, sysids: list[int], operat
         raise UserError(f"--workers {workers!r}: must be an integer ≥ 1")
     chosen = planner or ("planned" if scenario.formations else "straight")
     if chosen == "straight":
-        return WaypointMission(link, scenario, sysids, operator=operator)
-    return PlannedMission(link, scenario, sysids, operator, workers, rate_hz)
+        return WaypointMission(link, scenario, sysids, operator=operator,
+                               members=operator.members)
+    return PlannedMission(link, scenario, sysids, operator, workers, rate_hz,
+                          members=operator.members)

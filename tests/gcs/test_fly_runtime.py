@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.commands.fly import balanced_per_process
+from gcs.mission.launch import balanced_per_process
 from gcs.model.geometry import Box
 from gcs.model.separation import SeparationSpec
 from gcs.model.world import Bounds, World
