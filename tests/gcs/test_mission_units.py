@@ -86,7 +86,7 @@ def test_flown_ratio_matches_brute_force_on_analytic_tracks(seed):
     exact), and is never below the true minimum over continuous time."""
     rng = np.random.default_rng(seed)
     rec = FlownRecord([1, 2])
-    p0 = {1: np.array([0.0, 0.0, -5.0]), 2: np.array(rng.uniform(-3, 3, 3)) + [0, 0, -5.0]}
+    p0 = {1: np.array([0.0, 0.0, -5.0]), 2: rng.uniform(-3, 3, 3) + np.array([0.0, 0.0, -5.0])}
     v = {1: rng.uniform(-1, 1, 3) * [1, 1, 0.2], 2: rng.uniform(-1, 1, 3) * [1, 1, 0.2]}
     for s in (1, 2):
         t = np.sort(rng.uniform(0.0, 10.0, 300))
