@@ -24,6 +24,7 @@ from pathlib import Path
 
 from gcs.config import load_scenario
 from gcs.link.preflight import PolicyAction
+from gcs.mission.faults import load_faults
 from gcs.mission.launch import DEFAULT_PER_PROCESS, FlightOptions, check_options
 from gcs.mission.outcome import exit_code
 from gcs.mission.rundir import json_safe
@@ -63,6 +64,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
                    help="local-planning worker processes of a planned mission (default "
                         "%(default)s)")
+    p.add_argument("--faults", type=Path, default=None, metavar="FILE.toml",
+                   help="run a scripted fault schedule during the flight (kill/stop a worker, "
+                        "silence/kill a vehicle, drop/delay its packets, stall the ground "
+                        "station; see gcs/mission/faults.py and docs/safety.md)")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
 
 
@@ -79,7 +84,9 @@ def run(args: argparse.Namespace) -> int:
                             tlog=args.tlog, run_dir=args.run_dir, per_process=args.per_process,
                             own_origin=args.own_origin, failsafe=args.failsafe,
                             autopilot=args.autopilot, planner=args.planner,
-                            workers=args.workers)
+                            workers=args.workers,
+                            faults=load_faults(args.faults, list(scenario.fleet.sysids))
+                            if args.faults else ())
     check_options(scenario, options)
     summary = asyncio.run(fly(scenario, options))
     print(json.dumps(json_safe(summary)), flush=True)

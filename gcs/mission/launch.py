@@ -18,6 +18,7 @@ from gcs.link import FrameMode, LinkConfig, NetworkConfig
 from gcs.link.preflight import FailsafePolicy, PolicyAction, RateBudget, budgets_for
 from gcs.link.samples import GeodeticPosition
 from gcs.link.transport import Scheme, parse_url
+from gcs.mission.faults import SIM_FAULT_KINDS, Fault
 from gcs.model.world import Bounds
 from gcs.runtime.supervisor import FleetLaunch
 
@@ -47,6 +48,7 @@ class FlightOptions:
     autopilot: str | None = None
     planner: str | None = None
     workers: int = 2
+    faults: tuple[Fault, ...] = ()  # gcs fly --faults FILE (gcs.mission.faults)
 
 
 def check_options(scenario: Scenario, options: FlightOptions) -> None:
@@ -61,6 +63,9 @@ def check_options(scenario: Scenario, options: FlightOptions) -> None:
         if parse_url(url).scheme is Scheme.SERIAL and not options.no_sim:
             raise UserError(f"{url}: a serial link needs --no-sim")
     rate_budgets(scenario, options)  # a radio too slow for the fleet
+    if options.no_sim and any(f.kind in (*SIM_FAULT_KINDS, "kill_vehicle_process")
+                              for f in options.faults):
+        raise UserError("--faults: vehicle faults need simulated vehicles (drop --no-sim)")
 
 
 def connections(scenario: Scenario, override: tuple[str, ...] | list[str]) -> tuple[str, ...]:
@@ -87,7 +92,11 @@ def sim_launch(scenario: Scenario, options: FlightOptions) -> FleetLaunch:
         raise UserError(f"{scenario.path}: fleet.link.scheme = \"explicit\" needs --no-sim "
                         "(the simulator runs the per_vehicle and shared schemes)")
     per = options.per_process or balanced_per_process(fleet.count)
-    return FleetLaunch(fleet.count, first, fleet.spawn_ned_m, per, shared, options.own_origin)
+    # A fault input on every sim process when the fault schedule needs one.
+    extra = ("--fault-port", "0") if any(f.kind in SIM_FAULT_KINDS for f in options.faults) \
+        else ()
+    return FleetLaunch(fleet.count, first, fleet.spawn_ned_m, per, shared, options.own_origin,
+                       extra_args=extra)
 
 
 def balanced_per_process(count: int, most: int = DEFAULT_PER_PROCESS) -> int:

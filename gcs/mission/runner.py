@@ -34,6 +34,7 @@ from gcs.errors import UserError
 from gcs.link import CommandError, GroundLink, VehicleLost, WaitTimeout
 from gcs.link.network import VehicleBack
 from gcs.link.preflight import run_preflight
+from gcs.mission.faults import FaultRunner, FaultTargets
 from gcs.mission.flown import FlownRecord
 from gcs.mission.launch import (
     DISCOVERY_TIMEOUT_S,
@@ -91,6 +92,7 @@ class Flight:
         self._recoveries: dict[int, str] = {}
         self._tasks: set[asyncio.Task] = set()
         self._t0 = time.monotonic()
+        self._faults: FaultRunner | None = None
 
     # ------------------------------------------------------------ the whole run
     async def run(self) -> dict:
@@ -123,6 +125,7 @@ class Flight:
                 link, sysids, failsafe_policy(self.options), budgets=budgets))
             self.summary["preflight"] = report.lines()
             self._write("mission")
+            self._start_faults(supervisor)
             await self._fly(link, sysids)
         except _Stopped:
             self.outcome.interrupted = True
@@ -137,6 +140,9 @@ class Flight:
         finally:
             loop.remove_signal_handler(signal.SIGINT)
             loop.remove_signal_handler(signal.SIGTERM)
+            if self._faults is not None:
+                await self._faults.stop()
+                self.summary["faults"] = self._faults.applied
             for task in list(self._tasks):
                 task.cancel()
             await asyncio.gather(*self._tasks, return_exceptions=True)
@@ -158,9 +164,30 @@ class Flight:
         except asyncio.CancelledError:
             if self._stop_reason is None:
                 raise
-            raise _Stopped(self._stop_reason) from None
+            if self._stop_reason == "signal":
+                raise _Stopped(self._stop_reason) from None
+            raise _Aborted(self._stop_reason) from None  # a vehicle lost before the mission
         finally:
             self._step = None
+
+    def _start_faults(self, supervisor: SimSupervisor | None) -> None:
+        """The fault schedule (``--faults``), timed from the start of the mission."""
+        if not self.options.faults:
+            return
+        sims = {v["sysid"]: v for v in (supervisor.vehicles if supervisor else [])}
+
+        def worker_pids() -> list[int]:
+            report = getattr(self.mission, "report", {})
+            return list(report.get("worker_pids", []))
+
+        def fault_port(sysid: int) -> tuple[int, int] | None:
+            v = sims.get(sysid)
+            return None if v is None or "fault_port" not in v else (v["fault_port"],
+                                                                    v["instance"])
+
+        targets = FaultTargets(worker_pids, lambda s: sims.get(s, {}).get("pid"), fault_port)
+        self._faults = FaultRunner(self.options.faults, self.clock, targets)
+        self._faults.start(self.clock.now_s())
 
     # ------------------------------------------------------------ the mission
     async def _fly(self, link: GroundLink, sysids: list[int]) -> None:
