@@ -38,7 +38,7 @@ worker = 0
 """)
     faults = load_faults(path, [1, 2, 3])
     assert [f.kind for f in faults] == ["kill_worker", "drop_packets"]
-    assert faults[1].share == 0.2 and faults[1].vehicle == 2 and faults[1].duration_s == 30.0
+    assert (faults[1].share, faults[1].vehicle, faults[1].duration_s) == (0.2, 2, 30.0)
 
 
 @pytest.mark.parametrize(("text", "message"), [
