@@ -172,24 +172,24 @@ class CommandClient:
         compid = self._compid(sysid, compid)
         key = (sysid, spec.command)
         async with self._lock(("cmd", *key)):
-            loop = asyncio.get_running_loop()
-            pending = PendingRequest(self.retry, loop.time())
-            waiter: asyncio.Future = loop.create_future()
+            now = self.network.monotonic
+            pending = PendingRequest(self.retry, now())
+            waiter: asyncio.Future = asyncio.get_running_loop().create_future()
 
             def on_ack(ack: CommandAck) -> None:
-                if pending.on_answer(ack.result, loop.time()) is Step.DONE and not waiter.done():
+                if pending.on_answer(ack.result, now()) is Step.DONE and not waiter.done():
                     waiter.set_result(ack.result)
 
             self._acks[key] = on_ack
             try:
                 self.network.send(codec.encode_command_long(spec, sysid, compid, 0), sysid)
                 while True:
-                    step = await self._wait(waiter, pending, loop)
+                    step = await self._wait(waiter, pending, now)
                     if step is Step.DONE:
                         break
                     if step is Step.TIMEOUT:
                         raise CommandTimeout(sysid, spec.command, pending.attempts,
-                                             loop.time() - pending.started_s)
+                                             now() - pending.started_s)
                     if step is Step.RESEND:
                         msg = codec.encode_command_long(spec, sysid, compid, pending.attempts - 1)
                         self.network.send(msg, sysid)
@@ -202,12 +202,14 @@ class CommandClient:
 
     @staticmethod
     async def _wait(waiter: asyncio.Future, pending: PendingRequest,
-                    loop: asyncio.AbstractEventLoop) -> Step:
+                    now: Callable[[], float]) -> Step:
+        """Wait for the answer until the request's deadline (wall seconds of ``now``, the
+        network's clock; asyncio waits the difference on the loop's clock, the same one)."""
         if not waiter.done():
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(asyncio.shield(waiter),
-                                       max(0.0, pending.deadline_s - loop.time()))
-        return pending.on_wakeup(loop.time())
+                                       max(0.0, pending.deadline_s - now()))
+        return pending.on_wakeup(now())
 
     def _on_ack(self, route: Route, ack: CommandAck) -> None:
         if ack.target_system not in (0, self.network.config.gcs_sysid):
@@ -224,15 +226,15 @@ class CommandClient:
 
     async def _param_exchange(self, sysid: int, name: str, msg,
                               accept: Callable[[ParamValue], bool], what: str) -> ParamValue:
-        loop = asyncio.get_running_loop()
-        pending = PendingRequest(self.retry, loop.time())
-        waiter: asyncio.Future = loop.create_future()
+        now = self.network.monotonic
+        pending = PendingRequest(self.retry, now())
+        waiter: asyncio.Future = asyncio.get_running_loop().create_future()
         seen: list[ParamValue] = []
 
         def on_value(value: ParamValue) -> None:
             seen.append(value)
             if accept(value) and not waiter.done():
-                pending.on_answer(MavResult.ACCEPTED, loop.time())
+                pending.on_answer(MavResult.ACCEPTED, now())
                 waiter.set_result(value)
 
         callbacks = self._params.setdefault((sysid, name), [])
@@ -240,14 +242,14 @@ class CommandClient:
         try:
             self.network.send(msg, sysid)
             while True:
-                step = await self._wait(waiter, pending, loop)
+                step = await self._wait(waiter, pending, now)
                 if step is Step.DONE:
                     return waiter.result()
                 if step is Step.TIMEOUT:
                     if seen:
                         return seen[-1]  # answered, but never with the value we wanted
                     raise CommandTimeout(sysid, f"{what} {name}", pending.attempts,
-                                         loop.time() - pending.started_s)
+                                         now() - pending.started_s)
                 if step is Step.RESEND:
                     self.network.send(msg, sysid)
         finally:

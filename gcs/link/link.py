@@ -33,10 +33,16 @@ from gcs.link.samples import GeodeticPosition
 from gcs.link.stream import SetpointRefused, SetpointStream
 from gcs.link.telemetry import Telemetry
 from gcs.link.tlog import TlogWriter
+from gcs.link.transport import ConnectionSpec, Transport, make_transport
 from gcs.link.vehicle import Fleet, Vehicle, WaitTimeout
 from gcs.model.world import Bounds
 
 log = logging.getLogger(__name__)
+
+#: How far the shared clock's time source may read from the event loop's clock. Both are
+#: ``time.monotonic`` in production (they differ by the µs between the two reads); a clock on
+#: another base (``time.monotonic`` beside a virtual loop starting at 0) is off by far more.
+CLOCK_SKEW_LIMIT_WALL_S = 1.0
 
 
 def sitl_api_url(instance: int, host: str = "127.0.0.1") -> str:
@@ -69,13 +75,18 @@ class GroundLink:
     ``async with``. Attributes: ``network``, ``telemetry``, ``commands``, ``stream``,
     ``frames``; ``events`` keeps the latest 1000 link events."""
 
-    def __init__(self, config: LinkConfig, clock: SharedClock | None = None) -> None:
+    def __init__(self, config: LinkConfig, clock: SharedClock | None = None,
+                 transport_factory: Callable[[str | ConnectionSpec], Transport] = make_transport,
+                 ) -> None:
+        """``clock``'s time source is the link's wall clock too (liveness, command
+        deadlines); it must read the event loop's clock (checked by :meth:`start`).
+        ``transport_factory`` opens each connection URL (tests: an in-memory network's)."""
         self.config = config
         self.clock = clock or SharedClock()
         if config.autopilot is not None:
             profile_named(config.autopilot)  # fail early on a bad name
         tlog = TlogWriter(config.tlog_path) if config.tlog_path is not None else None
-        self.network = Network(config.network, tlog)
+        self.network = Network(config.network, tlog, self.clock.time_source, transport_factory)
         offsets = {s: np.asarray(o, float) for s, o in config.frame_offsets.items()}
         self.frames = FrameOffsets(config.frame_mode, offsets, config.fleet_origin)
         self._profiles: dict[int, AutopilotProfile] = {}
@@ -94,6 +105,12 @@ class GroundLink:
 
     # ------------------------------------------------------------ lifecycle
     async def start(self) -> GroundLink:
+        skew_wall_s = abs(self.clock.wall_s() - asyncio.get_running_loop().time())
+        if skew_wall_s > CLOCK_SKEW_LIMIT_WALL_S:
+            raise ValueError(
+                f"the shared clock's time source reads {skew_wall_s:.3g} s away from the event "
+                "loop's clock: timers run on the loop, so the clock must read it (on a virtual "
+                "loop: SharedClock(time_source=loop.time))")
         for url in self.config.connections:
             await self.network.add(url)
         self.network.start()

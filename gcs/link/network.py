@@ -28,7 +28,7 @@ from gcs.link.mavlink_env import GCS_COMPONENT_ID, mavlink, new_parser
 from gcs.link.quality import Liveness, LiveState, RateMeter, SequenceTracker, Transition
 from gcs.link.samples import Heartbeat, Sample
 from gcs.link.tlog import TlogWriter
-from gcs.link.transport import Address, Transport, make_transport
+from gcs.link.transport import Address, ConnectionSpec, Transport, make_transport
 
 log = logging.getLogger(__name__)
 
@@ -104,13 +104,20 @@ Handler = Callable[[Route, Sample], None]
 
 
 class Network:
-    """All links of one ground station. Create, ``await add(url)`` links, ``start()``."""
+    """All links of one ground station. Create, ``await add(url)`` links, ``start()``.
+
+    ``monotonic`` is the wall-clock time source of liveness (``time.monotonic``, the clock of
+    asyncio's loop; a virtual loop's ``loop.time`` in tests). ``transport_factory`` makes the
+    transport of a URL (:func:`make_transport`; tests pass an in-memory network's)."""
 
     def __init__(self, config: NetworkConfig | None = None, tlog: TlogWriter | None = None,
-                 monotonic: Callable[[], float] = time.monotonic) -> None:
+                 monotonic: Callable[[], float] = time.monotonic,
+                 transport_factory: Callable[[str | ConnectionSpec], Transport] = make_transport,
+                 ) -> None:
         self.config = config or NetworkConfig()
         self.tlog = tlog
         self._now = monotonic
+        self._make_transport = transport_factory
         self.transports: list[Transport] = []
         self._packers: dict[Transport, mavlink.MAVLink] = {}
         self._routes: dict[tuple[int, int], Route] = {}
@@ -126,7 +133,7 @@ class Network:
     # ------------------------------------------------------------ setup
     async def add(self, link: str | Transport) -> Transport:
         """Open a link by URL (or an unopened transport) and route what it receives."""
-        transport = make_transport(link) if isinstance(link, str) else link
+        transport = self._make_transport(link) if isinstance(link, str) else link
         transport.attach(self._on_message, self._run_before_read)
         await transport.open()
         self.transports.append(transport)
