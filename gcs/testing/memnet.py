@@ -71,6 +71,11 @@ class MemoryEndpoint(asyncio.DatagramTransport):
         self._remote = remote
         self._closing = False
 
+    @property
+    def network(self) -> MemoryNetwork:
+        """The network this endpoint is bound on."""
+        return self._network
+
     def sendto(self, data: bytes, addr: Any = None) -> None:
         if self._closing:
             return

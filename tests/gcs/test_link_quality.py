@@ -1,12 +1,18 @@
 """Pure link logic with injected clocks: liveness timing, sequence-drop counting, message
-rate, and the command retry/deadline state machine."""
+rate, and the command retry/deadline state machine; and the network's loss detection on
+the virtual clock (gcs.testing), at the exact check instant."""
+
+import asyncio
+import math
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gcs.link.commands import MavResult, PendingRequest, RetryPolicy, Step
+from gcs.link.network import Network, NetworkConfig, VehicleBack, VehicleDiscovered, VehicleLost
 from gcs.link.quality import Liveness, LiveState, RateMeter, SequenceTracker, Transition
+from gcs.testing import MemoryNetwork, MemoryPeer, run, virtual_clock
 
 
 def test_lost_after_exactly_the_silence_and_back_on_next_message():
@@ -122,3 +128,71 @@ def test_unknown_mav_result_is_typed():
     assert MavResult.of(2) is MavResult.DENIED
     with pytest.raises(ValueError, match="attempts"):
         RetryPolicy(attempts=0)
+
+
+# ------------------------------------------------------------ loss detection, virtual clock
+
+GCS = ("127.0.0.1", 14550)
+CHECK_ABS_S = 1e-12  # the checks run on a running sum t_start + 0.1 + 0.1 + ...; this test's
+# t_start + k·0.1 rounds differently, by a few ulps (measured ≤ 1e-15 s over 100 checks)
+
+
+async def _silent_vehicle(lost_after_s, first_s, last_s, back_s, period_s=0.5):
+    """A network checking every 0.1 s from t_start; vehicle 1 sends a HEARTBEAT every
+    ``period_s`` from t_start + ``first_s`` to + ``last_s``, then one at + ``back_s``.
+    Returns t_start and the events with the loop time each was reported at."""
+    loop = asyncio.get_running_loop()
+    memnet = MemoryNetwork()
+    net = Network(NetworkConfig(lost_after_s=lost_after_s, check_period_s=0.1),
+                  monotonic=virtual_clock().time_source,
+                  transport_factory=memnet.transport_factory)
+    events = []
+    net.on_event(lambda e: events.append((loop.time(), e)))
+    await net.add(f"udpin:{GCS[0]}:{GCS[1]}")
+    peer = MemoryPeer(memnet, 1)
+    t_start = loop.time()
+    net.start()
+    n = math.floor((last_s - first_s) / period_s + 1e-9) + 1
+    for k in range(n):
+        loop.call_at(t_start + first_s + k * period_s, peer.heartbeat, GCS)
+    loop.call_at(t_start + back_s, peer.heartbeat, GCS)
+    await asyncio.sleep(back_s + 0.5)
+    peer.close()
+    await net.close()
+    return t_start, events
+
+
+def test_network_reports_the_loss_at_the_first_check_after_the_silence_and_the_return_at_once():
+    """Last heartbeat at +2.05 s, lost_after 3.0 s, checks every 0.1 s: the loss is reported
+    at the check at +5.1 s (silence 3.05 s), the return at the next message, +7.33 s."""
+
+    async def scenario():
+        t_start, events = await _silent_vehicle(3.0, first_s=0.05, last_s=2.05, back_s=7.33)
+        assert [type(e) for _, e in events] == [VehicleDiscovered, VehicleLost, VehicleBack]
+        (t_found, _), (t_lost, lost), (t_back, back) = events
+        assert t_found == pytest.approx(t_start + 0.05, abs=CHECK_ABS_S)
+        assert t_lost == pytest.approx(t_start + 5.1, abs=CHECK_ABS_S)
+        assert lost.silence_s == pytest.approx(3.05, abs=CHECK_ABS_S)
+        assert t_back == pytest.approx(t_start + 7.33, abs=CHECK_ABS_S)
+        assert back.silence_s == pytest.approx(7.33 - 2.05, abs=CHECK_ABS_S)
+
+    run(scenario())
+
+
+@settings(max_examples=25, deadline=None)
+@given(lost_after_ds=st.integers(2, 60), last_cs=st.integers(0, 300))
+def test_network_loss_report_lies_within_one_check_period_of_the_timeout(lost_after_ds, last_cs):
+    """For any timeout (0.2–6 s, whole tenths) and last message (whole hundredths, off the
+    check grid by 0.005 s so no instant sits on a comparison boundary): the loss is reported
+    at the first check instant t_start + 0.1·k at or after last + lost_after."""
+    lost_after_s = lost_after_ds / 10
+    last_s = last_cs / 100 + 0.005
+
+    async def scenario():
+        t_start, events = await _silent_vehicle(lost_after_s, first_s=last_s, last_s=last_s,
+                                                back_s=last_s + lost_after_s + 1.0)
+        t_lost = next(t for t, e in events if isinstance(e, VehicleLost))
+        k = math.ceil((last_s + lost_after_s) / 0.1)  # the first check at or after the timeout
+        assert t_lost == pytest.approx(t_start + 0.1 * k, abs=CHECK_ABS_S)
+
+    run(scenario())

@@ -1,5 +1,7 @@
-"""The setpoint stream over loopback UDP to a raw pymavlink peer: sampling at send time
-(oracle: Trajectory.sample), hold on expiry, refusal of bad values, frames, rate limits."""
+"""The setpoint stream on the virtual clock, against a scripted pymavlink peer on the
+in-memory network (gcs.testing): sampling at send time (oracle: Trajectory.sample), hold on
+expiry, refusal of bad values, frames, rate limits, and the timer's exact send instants.
+The same stream over real loopback UDP is proven in test_link_integration.py."""
 
 import asyncio
 import math
@@ -8,7 +10,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from link_testing import RawPeer, run
 
 from gcs.clock import SharedClock
 from gcs.link import codec
@@ -25,18 +26,22 @@ from gcs.link.stream import (
 from gcs.link.telemetry import Telemetry
 from gcs.model.trajectory import Trajectory
 from gcs.model.world import Bounds
+from gcs.testing import MemoryNetwork, MemoryPeer, run, virtual_clock
 
 FENCE = Bounds([-20, -20, -10], [20, 20, 0.5])
+SETPOINT = "SET_POSITION_TARGET_LOCAL_NED"
+DELIVERY_S = 0.001  # a virtual pause after sends: zero-latency datagrams are delivered in it
 
 
 async def rig(frames=None, rate_hz=20.0, geofence=FENCE, sysid=1):
-    net = Network()
-    transport = await net.add("udpin:127.0.0.1:0")
-    clock = SharedClock()
+    memnet = MemoryNetwork()
+    clock = virtual_clock()
+    net = Network(monotonic=clock.time_source, transport_factory=memnet.transport_factory)
+    transport = await net.add("udpin:127.0.0.1:14550")
     frames = frames or FrameOffsets()
     tel = Telemetry(net, clock, frames, lambda s: PX4Profile())
     stream = SetpointStream(net, tel, frames, clock, rate_hz, geofence)
-    peer = RawPeer(sysid)
+    peer = MemoryPeer(memnet, sysid)
     to = transport.local_address
     peer.heartbeat(to)
     refused = []
@@ -47,18 +52,14 @@ async def rig(frames=None, rate_hz=20.0, geofence=FENCE, sysid=1):
 async def report_position(peer, to, tel, pos, yaw=0.3):
     peer.send(mavlink.MAVLink_attitude_message(0, 0, 0, yaw, 0, 0, 0), to)
     peer.send(mavlink.MAVLink_local_position_ned_message(0, *pos, 0, 0, 0), to)
-    for _ in range(400):
-        snap = tel.snapshot(peer.mav.srcSystem)
-        if snap is not None and np.allclose(snap.pos_own_ned_m, pos, atol=1e-6):
-            return
-        await asyncio.sleep(0.005)
-    raise TimeoutError("position not received")
+    await asyncio.sleep(DELIVERY_S)
+    np.testing.assert_allclose(tel.snapshot(peer.sysid).pos_own_ned_m, pos, atol=1e-6)
 
 
 async def next_setpoints(peer, n=1):
-    before = len([m for m in peer.inbox if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"])
-    got = await peer.wait_for("SET_POSITION_TARGET_LOCAL_NED", count=before + n)
-    return got[before:]
+    before = len(peer.of_type(SETPOINT))
+    got = await peer.wait_for(SETPOINT, count=before + n)
+    return [r.msg for r in got[before:]]
 
 
 def xyz(m):
@@ -179,7 +180,7 @@ def test_setpoints_go_out_in_each_vehicles_own_frame():
     async def scenario():
         frames = FrameOffsets(FrameMode.CONFIGURED, {1: np.array([10.0, -2.0, 0.0])})
         net, stream, tel, peer, to, refused = await rig(frames=frames)
-        other = RawPeer(2)
+        other = MemoryPeer(peer.endpoint.network, 2)
         other.heartbeat(to)
         try:
             await report_position(peer, to, tel, [0, 0, -1])  # own frame
@@ -192,7 +193,7 @@ def test_setpoints_go_out_in_each_vehicles_own_frame():
             (m,) = await next_setpoints(peer)
             np.testing.assert_allclose(xyz(m), [2, 2, -3], atol=1e-6)
             await asyncio.sleep(0.05)
-            assert not [x for x in other.drain() if x.get_type() != "HEARTBEAT"]
+            assert [r.msg.get_type() for r in other.inbox] == []
             assert [(r.sysid, "frame offset" in r.reason) for r in refused] == [(2, True)]
         finally:
             peer.close()
@@ -202,23 +203,70 @@ def test_setpoints_go_out_in_each_vehicles_own_frame():
     run(scenario())
 
 
-def test_timer_streams_at_the_configured_rate_only_to_enabled_vehicles():
+PERIOD_S = 0.05  # 20 Hz
+GRID_ABS_S = 1e-12  # the stream's grid t0 + index·period/sub_ticks and this test's
+# t_start + k·period round differently: they agree to a few ulps (measured ≤ 2e-16 s)
+
+
+async def _streaming_rig():
+    """Vehicle 1 (phase slot 0) with a position and a point; the stream started at
+    ``t_start``: its period k is served at t_start + k·PERIOD_S (k ≥ 1)."""
+    net, stream, tel, peer, to, _ = await rig(rate_hz=1 / PERIOD_S)
+    await report_position(peer, to, tel, [0, 0, -1])
+    stream.set_point(1, [0, 0, -2])
+    t_start = asyncio.get_running_loop().time()
+    stream.start()
+    return net, stream, peer, t_start
+
+
+def test_timer_sends_on_the_period_grid_only_to_enabled_vehicles():
+    """Enabled 0.225 s after the start (between two periods), closed at 0.725 s: exactly
+    the ten sends at t_start + 0.05·k, k = 5..14, each stamped with its shared-clock time."""
+
     async def scenario():
-        net, stream, tel, peer, to, _ = await rig(rate_hz=20.0)
+        net, stream, peer, t_start = await _streaming_rig()
         try:
-            await report_position(peer, to, tel, [0, 0, -1])
-            stream.set_point(1, [0, 0, -2])
-            stream.start()
-            await asyncio.sleep(0.2)
+            await asyncio.sleep(0.225)
             assert stream.stats.sent == 0  # not enabled yet
             stream.enable(1)
             await asyncio.sleep(0.5)
             stream.close()
-            sent = [m for m in peer.drain() if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
-            assert 7 <= len(sent) <= 12  # 20 Hz for 0.5 s
-            stamps = np.diff([m.time_boot_ms for m in sent])
-            assert np.median(stamps) == pytest.approx(50, abs=5)
-            assert stream.stats.ticks >= 13
+            await asyncio.sleep(0.3)  # nothing after close
+            sent = peer.of_type(SETPOINT)
+            want_s = [t_start + PERIOD_S * k for k in range(5, 15)]
+            assert [r.t_s for r in sent] == pytest.approx(want_s, abs=GRID_ABS_S)
+            for r in sent:  # time_boot_ms: the send's shared-clock time in whole ms (truncated)
+                assert 0 <= 1000 * (r.t_s - stream.clock.epoch_s) - r.msg.time_boot_ms < 1
+            assert stream.stats.ticks == 14  # periods 1..14, the first four sending nothing
+            assert stream.stats.sent == 10
+            assert max(stream.stats.lateness_s) == 0.0  # virtual time: no callback is late
+        finally:
+            peer.close()
+            await net.close()
+
+    run(scenario())
+
+
+def test_a_stall_of_2_4_periods_is_served_late_once_and_the_skipped_period_is_not_bunched():
+    """A callback at t_start + 0.26 blocks the loop for 0.12 s: the send due at 0.30 wakes
+    at 0.38 (0.08 s late, more than a period), so it serves the 0.35 deadline instead and
+    the 0.30 one is skipped; then the grid resumes at 0.40. One setpoint per period, never
+    two."""
+
+    async def scenario():
+        net, stream, peer, t_start = await _streaming_rig()
+        loop = asyncio.get_running_loop()
+        try:
+            stream.enable(1)
+            loop.call_at(t_start + 0.26, loop.advance, 0.12)
+            await asyncio.sleep(0.475)
+            stream.close()
+            got_s = [r.t_s for r in peer.of_type(SETPOINT)]
+            want_s = [t_start + d for d in (0.05, 0.10, 0.15, 0.20, 0.25, 0.38, 0.40, 0.45)]
+            assert got_s == pytest.approx(want_s, abs=GRID_ABS_S)
+            assert stream.stats.skipped_ticks == 1
+            assert max(stream.stats.lateness_s) == pytest.approx(0.08, abs=GRID_ABS_S)
+            assert stream.stats.ticks == 8
         finally:
             peer.close()
             await net.close()
