@@ -105,6 +105,28 @@ def test_advance_makes_timers_run_late_and_refuses_going_back():
     assert run(scenario()) == [("timer", 0.3), ("sleep", 0.3)]
 
 
+def test_wall_clock_stalls_do_not_move_virtual_time():
+    """A callback that burns 50 ms of CPU (what a loaded machine does to every callback)
+    leaves the virtual clock where it was: what a test sees does not depend on the load."""
+
+    async def scenario():
+        loop = asyncio.get_running_loop()
+        seen = []
+
+        def busy():
+            wall0 = time.perf_counter()
+            while time.perf_counter() - wall0 < 0.05:
+                pass
+            seen.append(loop.time())
+
+        loop.call_at(1.0, busy)
+        loop.call_at(1.0, lambda: seen.append(loop.time()))
+        await asyncio.sleep(2.0)
+        return seen, loop.time()
+
+    assert run(scenario()) == ([1.0, 1.0], 2.0)
+
+
 def test_a_deadlocked_scenario_fails_fast_in_virtual_time():
     async def forever():
         await asyncio.get_running_loop().create_future()
