@@ -108,18 +108,18 @@ class Step(Enum):
 
 
 class PendingRequest:
-    """Pure retry/deadline state machine of one request (injected times, no I/O)."""
+    """Pure retry/deadline state machine of one request (injected wall-clock seconds, no I/O)."""
 
     def __init__(self, policy: RetryPolicy, now_s: float) -> None:
         self.policy = policy
         self.attempts = 1
-        self.started_s = now_s
-        self.deadline_s = now_s + policy.timeout_s
+        self.started_wall_s = now_s
+        self.deadline_wall_s = now_s + policy.timeout_s
         self.result: int | None = None
 
     def on_answer(self, result: int, now_s: float) -> Step:
         if result == MavResult.IN_PROGRESS:
-            self.deadline_s = now_s + self.policy.timeout_s
+            self.deadline_wall_s = now_s + self.policy.timeout_s
             return Step.WAIT
         self.result = result
         return Step.DONE
@@ -128,12 +128,12 @@ class PendingRequest:
         """Called when the wait ends without an answer."""
         if self.result is not None:
             return Step.DONE
-        if now_s < self.deadline_s:
+        if now_s < self.deadline_wall_s:
             return Step.WAIT
         if self.attempts >= self.policy.attempts:
             return Step.TIMEOUT
         self.attempts += 1
-        self.deadline_s = now_s + self.policy.timeout_s
+        self.deadline_wall_s = now_s + self.policy.timeout_s
         return Step.RESEND
 
 
@@ -189,7 +189,7 @@ class CommandClient:
                         break
                     if step is Step.TIMEOUT:
                         raise CommandTimeout(sysid, spec.command, pending.attempts,
-                                             now() - pending.started_s)
+                                             now() - pending.started_wall_s)
                     if step is Step.RESEND:
                         msg = codec.encode_command_long(spec, sysid, compid, pending.attempts - 1)
                         self.network.send(msg, sysid)
@@ -208,7 +208,7 @@ class CommandClient:
         if not waiter.done():
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(asyncio.shield(waiter),
-                                       max(0.0, pending.deadline_s - now()))
+                                       max(0.0, pending.deadline_wall_s - now()))
         return pending.on_wakeup(now())
 
     def _on_ack(self, route: Route, ack: CommandAck) -> None:
@@ -249,7 +249,7 @@ class CommandClient:
                     if seen:
                         return seen[-1]  # answered, but never with the value we wanted
                     raise CommandTimeout(sysid, f"{what} {name}", pending.attempts,
-                                         now() - pending.started_s)
+                                         now() - pending.started_wall_s)
                 if step is Step.RESEND:
                     self.network.send(msg, sysid)
         finally:
