@@ -282,3 +282,34 @@ def test_two_runs_of_a_lossy_scenario_give_identical_logs():
     assert kinds.count("VehicleBack") == 1
     assert all("CommandAccepted" in o for o in outcomes.values())
     assert run(_flight_log(4))[0] != wire  # another loss seed: another run
+
+
+def test_ground_link_measures_liveness_on_its_clocks_source():
+    """GroundLink hands the shared clock's time source to its network: on a virtual loop
+    at speedup 4, a vehicle last heard at wall +1.0 s reads last_heard_s = 4.0 shared-clock
+    seconds, and with lost_after 2.95 wall seconds it is lost at the first check after
+    +3.95 s: the one at +4.0 s (checks every 0.1 s from 0)."""
+
+    async def scenario():
+        loop = asyncio.get_running_loop()
+        memnet = MemoryNetwork()
+        config = LinkConfig(connections=("udpin:127.0.0.1:14550",),
+                            network=NetworkConfig(lost_after_s=2.95))
+        link = GroundLink(config,
+                          virtual_clock(speedup=4.0), memnet.transport_factory)
+        lost_at = []
+        link.on_event(lambda e: lost_at.append(loop.time()) if type(e).__name__ ==
+                      "VehicleLost" else None)
+        await link.start()
+        peer = MemoryPeer(memnet, 1)
+        loop.call_at(1.0, peer.heartbeat, ("127.0.0.1", 14550))
+        await asyncio.sleep(2.5)
+        snap = link.telemetry.snapshot(1)
+        await asyncio.sleep(2.0)
+        await link.close()
+        peer.close()
+        return snap.last_heard_s, lost_at
+
+    last_heard_s, lost_at = run(scenario())
+    assert last_heard_s == 4.0
+    assert lost_at == [pytest.approx(4.0, abs=1e-12)]  # a running sum of 0.1s: a few ulps off
