@@ -39,7 +39,7 @@ def test_a_1000_s_sleep_is_instant_and_reads_exactly_plus_1000():
     t0, t1 = run(scenario(), start_s=12.5)
     wall_s = time.perf_counter() - wall0
     assert (t0, t1) == (12.5, 1012.5)
-    assert wall_s < 0.1  # measured ~1 ms (a fresh loop and one jump)
+    assert wall_s < 0.1  # measured 13 ms, a fresh loop included, at load average 6
 
 
 @settings(max_examples=60, deadline=None)
@@ -134,7 +134,7 @@ def test_a_deadlocked_scenario_fails_fast_in_virtual_time():
     wall0 = time.perf_counter()
     with pytest.raises(TimeoutError):
         run(forever(), timeout_s=600.0)  # 600 virtual seconds
-    assert time.perf_counter() - wall0 < 0.5  # measured ~2 ms
+    assert time.perf_counter() - wall0 < 0.5  # measured 5 ms (600 virtual s)
 
     loop = new_virtual_loop(idle_wall_s=0.05)  # no timer at all: nothing can ever wake it
     try:
