@@ -27,7 +27,7 @@ FAST = RetryPolicy(attempts=3, timeout_s=0.1)
 ARM = CommandSpec.of(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
 GCS = ("127.0.0.1", 14550)
 RETRY_ABS_S = 1e-12  # deadlines are now + timeout_s sums; this test's t0 + k·timeout_s rounds
-# differently, by a few ulps (measured ≤ 2e-16 s)
+# differently, by a few ulps (measured: at most 1.1e-16 s)
 
 
 def ack(cmd, result, progress=0):

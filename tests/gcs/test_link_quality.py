@@ -134,7 +134,7 @@ def test_unknown_mav_result_is_typed():
 
 GCS = ("127.0.0.1", 14550)
 CHECK_ABS_S = 1e-12  # the checks run on a running sum t_start + 0.1 + 0.1 + ...; this test's
-# t_start + k·0.1 rounds differently, by a few ulps (measured ≤ 1e-15 s over 100 checks)
+# t_start + k·0.1 rounds differently, by a few ulps (measured: 1.8e-15 s after 51 checks)
 
 
 async def _silent_vehicle(lost_after_s, first_s, last_s, back_s, period_s=0.5):

@@ -205,7 +205,7 @@ def test_setpoints_go_out_in_each_vehicles_own_frame():
 
 PERIOD_S = 0.05  # 20 Hz
 GRID_ABS_S = 1e-12  # the stream's grid t0 + index·period/sub_ticks and this test's
-# t_start + k·period round differently: they agree to a few ulps (measured ≤ 2e-16 s)
+# t_start + k·period round differently: a few ulps (measured: at most 5.6e-17 s)
 
 
 async def _streaming_rig():
