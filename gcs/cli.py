@@ -35,6 +35,8 @@ BENCHES: dict[str, tuple[str, str]] = {
     "fleet": ("gcs.bench.fleet", "sim-fleet real-time capacity: process per vehicle vs batched"),
     "link": ("gcs.bench.link", "100 sim vehicles: GCS CPU, setpoint jitter, latency vs pymavlink"),
     "bus": ("gcs.bench.bus", "100 vehicles x 30 Hz state fan-in over Zenoh vs raw UDP"),
+    "faults": ("gcs.bench.faults", "fault matrix on hello4: outcome, flown ratio, completion, "
+                                   "recovery time vs a no-fault baseline"),
 }
 
 
