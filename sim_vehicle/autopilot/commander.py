@@ -12,8 +12,10 @@ Follows PX4 ``src/modules/commander`` (Commander.cpp, UserModeIntention.cpp, fai
   clears by itself when setpoints come back (PX4's mode fallback, ClearCondition
   WhenConditionClears). The sim has no RC: Position/Altitude/Stabilized fly with virtual
   centred sticks, so the default (0, Position) holds where the vehicle is.
-- GCS link loss (NAV_DLL_ACT != 0, no GCS HEARTBEAT for COM_DL_LOSS_T, armed, not landing):
-  the action runs until the user changes the mode or the vehicle disarms.
+- GCS link loss (NAV_DLL_ACT != 0, no GCS HEARTBEAT for COM_DL_LOSS_T, armed, user mode not
+  Land): as PX4's ``Failsafe::fromNavDllOrRclActParam``, Hold (1) clears by itself when the
+  GCS is heard again; Return (2) and Land (3) run until the user changes the mode or the
+  vehicle disarms; Terminate (5) is final; Disarm (6) disarms at once.
 - Auto-disarm COM_DISARM_LAND s after landing (once it took off), COM_DISARM_PRFLT s after
   arming if it never took off. Takeoff done -> Hold at the takeoff point.
 Pure logic: inputs are snapshots and simulated times; outputs the armed flag and a Target.
@@ -47,6 +49,9 @@ OFFBOARD_LOSS_MODE = {0: NavState.POSCTL, 1: NavState.ALTCTL, 2: NavState.STAB,
 # NAV_DLL_ACT value -> mode (None: disarm). PX4 Failsafe::fromNavDllOrRclActParam.
 LINK_LOSS_MODE = {1: NavState.AUTO_LOITER, 2: NavState.AUTO_RTL, 3: NavState.AUTO_LAND,
                   5: NavState.TERMINATION, 6: None}
+# NAV_DLL_ACT values whose action stays after the GCS is heard again (PX4 ClearCondition
+# OnModeChangeOrDisarm / Never); Hold (1) keeps PX4's default, WhenConditionClears.
+LINK_LOSS_LATCHED = frozenset({2, 3, 5})
 
 
 class Failsafe(enum.Enum):
@@ -253,9 +258,11 @@ class Commander:
             if (action in LINK_LOSS_MODE and self._gcs_lost(t_s)
                     and self.user_mode is not NavState.AUTO_LAND):
                 mode = LINK_LOSS_MODE[action]
-                self._link_loss_mode = mode if mode is not None else NavState.TERMINATION
                 if mode is None:
                     return None, Failsafe.GCS_LINK_LOSS
+                if action not in LINK_LOSS_LATCHED:
+                    return mode, Failsafe.GCS_LINK_LOSS  # clears when the GCS is heard again
+                self._link_loss_mode = mode
         if self._link_loss_mode is not None:
             return self._link_loss_mode, Failsafe.GCS_LINK_LOSS
         if self.user_mode is NavState.OFFBOARD and not self.setpoint_fresh(t_s):

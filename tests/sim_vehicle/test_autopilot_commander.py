@@ -210,25 +210,73 @@ def test_auto_disarm_when_no_takeoff_follows_arming():
     assert not c.armed
 
 
-def test_gcs_link_loss_action_is_latched_until_mode_change():
+def test_gcs_link_loss_hold_clears_when_the_gcs_is_heard_again():
+    # PX4 Failsafe::fromNavDllOrRclActParam: Hold keeps the default WhenConditionClears.
     c = make()
     c.params.set("NAV_DLL_ACT", 1)  # Hold
     assert c.request_arm(0.0) == REJECTED  # no GCS seen
     c.on_gcs_heartbeat(0.0)
-    t = fly_offboard(c)
-    c.on_setpoint(setpoint(), 11.0)
-    c.update(11.0, snap((0, 0, -3), landed=False, armed=True), 1.0)  # 11 s > COM_DL_LOSS_T 10 s
+    fly_offboard(c)
+    c.on_setpoint(setpoint(), 10.0)
+    c.update(10.0, snap((0, 0, -3), landed=False, armed=True), 1.0)  # 10 s: not yet lost
+    assert c.nav_state is NavState.OFFBOARD
+    c.on_setpoint(setpoint(), 10.05)
+    c.update(10.05, snap((0, 0, -3), landed=False, armed=True), 1.0)  # > COM_DL_LOSS_T 10 s
     assert c.nav_state is NavState.AUTO_LOITER
     assert c.failsafe is Failsafe.GCS_LINK_LOSS
     c.on_gcs_heartbeat(11.5)
     c.on_setpoint(setpoint(), 11.5)
     c.update(11.5, snap((0, 0, -3), landed=False, armed=True), 1.0)
-    assert c.nav_state is NavState.AUTO_LOITER  # stays until the user changes the mode
+    assert c.nav_state is NavState.OFFBOARD  # the user's mode resumes by itself
+    assert c.failsafe is Failsafe.NONE
+
+
+@pytest.mark.parametrize(("action", "mode"), [(2, NavState.AUTO_RTL), (3, NavState.AUTO_LAND)])
+def test_gcs_link_loss_return_or_land_is_latched_until_mode_change(action, mode):
+    # PX4: Return and Land clear OnModeChangeOrDisarm, not when the GCS is heard again.
+    c = make()
+    c.params.set("NAV_DLL_ACT", action)
+    c.on_gcs_heartbeat(0.0)
+    fly_offboard(c)
+    c.on_setpoint(setpoint(), 11.0)
+    c.update(11.0, snap((0, 0, -3), landed=False, armed=True), 1.0)
+    assert c.nav_state is mode
+    assert c.failsafe is Failsafe.GCS_LINK_LOSS
+    c.on_gcs_heartbeat(11.5)
+    c.on_setpoint(setpoint(), 11.5)
+    c.update(11.5, snap((0, 0, -3), landed=False, armed=True), 1.0)
+    assert c.nav_state is mode  # stays until the user changes the mode
     assert c.request_mode(NavState.OFFBOARD, 11.6) == ACCEPTED
     c.update(11.7, snap((0, 0, -3), landed=False, armed=True), 1.0)
     assert c.nav_state is NavState.OFFBOARD
     assert c.failsafe is Failsafe.NONE
-    assert t > 0
+
+
+def test_offboard_loss_holds_then_link_loss_lands_then_disarms_after_com_disarm_land():
+    # The ground station dies at t = 5: setpoints and heartbeats stop together.
+    c = make()
+    c.params.set("COM_OBL_RC_ACT", 5)  # Hold
+    c.params.set("NAV_DLL_ACT", 3)  # Land
+    c.on_gcs_heartbeat(0.0)
+    fly_offboard(c)
+    c.on_setpoint(setpoint(), 5.0)
+    c.on_gcs_heartbeat(5.0)
+    air = snap((0, 0, -3), landed=False, armed=True)
+    c.update(5.99, air, 1.0)
+    assert c.nav_state is NavState.OFFBOARD  # < COM_OF_LOSS_T 1 s
+    c.update(6.01, air, 1.0)
+    assert (c.nav_state, c.failsafe) == (NavState.AUTO_LOITER, Failsafe.OFFBOARD_LOSS)
+    c.update(15.0, air, 1.0)
+    assert c.nav_state is NavState.AUTO_LOITER  # 10 s = COM_DL_LOSS_T: not yet lost
+    c.update(15.01, air, 1.0)
+    assert (c.nav_state, c.failsafe) == (NavState.AUTO_LAND, Failsafe.GCS_LINK_LOSS)
+    ground = snap((0, 0, 0), landed=True, armed=True)
+    c.update(20.0, ground, 1.0)  # touchdown
+    c.update(21.99, ground, 1.0)
+    assert c.armed  # < COM_DISARM_LAND 2 s on the ground
+    c.update(22.0, ground, 1.0)
+    assert not c.armed
+    assert "Disarmed by landing" in texts(c)
 
 
 def test_home_is_set_at_arming():
