@@ -176,18 +176,23 @@ class ParamRule:
 class FailsafePolicy:
     """What the mission needs of the vehicles' failsafes (seconds; PX4/ArduPilot codes).
 
-    Defaults suit a swarm without RC: offboard loss within ``offboard_loss_max_s`` leads to a
-    hold in place (PX4 COM_OBL_RC_ACT 5 Hold, or 4 Land), GCS link loss to a hold or land
-    (NAV_DLL_ACT 1 Hold or 3 Land), never to a return flight that would fly the whole fleet
-    to one home at one height; on ArduPilot the GCS failsafe lands (FS_GCS_ENABLE 5).
+    Defaults suit a swarm without RC, and every path ends on the ground (docs/failsafe.md):
+
+    - offboard loss (no setpoint for COM_OF_LOSS_T ≤ ``offboard_loss_max_s``) → Hold in place
+      (PX4 COM_OBL_RC_ACT 5; 4 Land also passes), so a ground station that comes back within
+      the link-loss window resumes the mission;
+    - GCS link loss (no GCS HEARTBEAT for COM_DL_LOSS_T ≤ ``link_loss_max_s``) → Land where it
+      is (PX4 NAV_DLL_ACT 3; ArduPilot FS_GCS_ENABLE 5 within FS_GCS_TIMEOUT). Hold (1) would
+      hover until the battery runs out; Return (2) and Brake-or-Land (7, a Brake that holds in
+      GUIDED) are refused too: a return flies the whole fleet home at one height.
     """
 
     action: PolicyAction = PolicyAction.REFUSE
     offboard_loss_max_s: float = 1.0
     link_loss_max_s: float = 10.0
     px4_offboard_loss_actions: tuple[int, ...] = (5, 4)  # first = the one to set
-    px4_link_loss_actions: tuple[int, ...] = (1, 3)
-    ardupilot_gcs_actions: tuple[int, ...] = (5, 7)  # Land; Brake or Land
+    px4_link_loss_actions: tuple[int, ...] = (3,)  # Land
+    ardupilot_gcs_actions: tuple[int, ...] = (5,)  # Land
 
     def rules(self, autopilot: str) -> tuple[ParamRule, ...]:
         """The rules for ``autopilot`` ("px4" or "ardupilot")."""
@@ -195,7 +200,7 @@ class FailsafePolicy:
             return (
                 _within("COM_OF_LOSS_T", self.offboard_loss_max_s, mavlink.MAV_PARAM_TYPE_REAL32),
                 _one_of("COM_OBL_RC_ACT", self.px4_offboard_loss_actions),
-                _one_of("NAV_DLL_ACT", self.px4_link_loss_actions),
+                _one_of("NAV_DLL_ACT", self.px4_link_loss_actions),  # after COM_DL_LOSS_T
                 _within("COM_DL_LOSS_T", self.link_loss_max_s, mavlink.MAV_PARAM_TYPE_INT32),
             )
         if autopilot == "ardupilot":
@@ -212,10 +217,18 @@ def _within(name: str, max_s: float, param_type: int) -> ParamRule:
     return ParamRule(name, lambda v: 0 < v <= max_s, wanted, f"in (0, {max_s:g}] s", param_type)
 
 
+#: What the codes the policy allows mean, for the findings (PX4 commander_params.yaml,
+#: ArduCopter Parameters.cpp).
+CODE_NAMES = {"COM_OBL_RC_ACT": {4: "Land", 5: "Hold"}, "NAV_DLL_ACT": {1: "Hold", 3: "Land"},
+              "FS_GCS_ENABLE": {5: "Land", 7: "Brake or Land"}}
+
+
 def _one_of(name: str, codes: tuple[int, ...]) -> ParamRule:
     allowed = frozenset(codes)
+    names = CODE_NAMES.get(name, {})
+    labels = ", ".join(f"{c} {names[c]}" for c in sorted(allowed) if c in names)
     return ParamRule(name, lambda v: v in allowed, float(codes[0]),
-                     f"one of {sorted(allowed)}")
+                     f"one of {sorted(allowed)}" + (f" ({labels})" if labels else ""))
 
 
 class Verdict(Enum):

@@ -103,7 +103,7 @@ def test_fly_hello4_end_to_end_in_real_time(tmp_path):
     assert [p["kind"] for p in summary["phases"]] == ["takeoff", "formation", "waypoints", "land"]
     assert summary["min_separation_ratio"] >= 1.0  # flown, not only planned
     assert summary["setpoints_refused"] == 0
-    assert any("NAV_DLL_ACT = 1 (corrected" in line for line in summary["preflight"])
+    assert any("NAV_DLL_ACT = 3 (corrected" in line for line in summary["preflight"])
     assert wall < 60
     assert sum(p["wall_s"] for p in summary["phases"]) < 40  # the issue: flies in < 40 s
     assert pid_gone(summary["sim_pid"])

@@ -83,7 +83,7 @@ def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tm
             corrected = {(f.sysid, f.param) for f in report.findings
                          if f.verdict is Verdict.CORRECTED}
             assert {p for _, p in corrected} == {"COM_OBL_RC_ACT", "NAV_DLL_ACT"}
-            assert (await link.vehicle(ids[-1]).param_read("NAV_DLL_ACT")).value == 1
+            assert (await link.vehicle(ids[-1]).param_read("NAV_DLL_ACT")).value == 3  # Land
 
             # Frames: own-origin vehicles report ~0 in their frame, the fleet frame is shared.
             for s in ids:

@@ -89,7 +89,7 @@ def test_px4_defaults_of_the_sim_violate_the_swarm_policy():
                         "NAV_DLL_ACT": Verdict.VIOLATION, "COM_DL_LOSS_T": Verdict.OK}
     refused = PreflightRefused([f for f in findings if f.verdict is Verdict.VIOLATION])
     assert "vehicle 3: COM_OBL_RC_ACT = 0" in str(refused)
-    assert "one of [4, 5]" in str(refused)
+    assert "one of [4, 5] (4 Land, 5 Hold)" in str(refused)
 
 
 def test_px4_good_values_pass_and_unreadable_is_reported():
@@ -100,6 +100,23 @@ def test_px4_good_values_pass_and_unreadable_is_reported():
     verdicts = {f.param: f.verdict for f in evaluate_failsafe(1, "px4", slow, FailsafePolicy())}
     assert verdicts["COM_OF_LOSS_T"] is Verdict.VIOLATION
     assert verdicts["NAV_DLL_ACT"] is Verdict.UNREADABLE
+
+
+@pytest.mark.parametrize(("autopilot", "param", "hover_codes", "land_code"), [
+    ("px4", "NAV_DLL_ACT", (0, 1, 2), 3),  # off (hover), Hold, Return
+    ("ardupilot", "FS_GCS_ENABLE", (0, 1, 4, 7), 5),  # off, RTL, SmartRTL, Brake-or-Land
+])
+def test_link_loss_must_end_on_the_ground(autopilot, param, hover_codes, land_code):
+    # docs/failsafe.md: a lost ground station ends in Land, never an endless hover or a return.
+    policy = FailsafePolicy()
+    rule = {r.name: r for r in policy.rules(autopilot)}[param]
+    assert rule.wanted == land_code
+    assert rule.allowed(land_code)
+    for code in hover_codes:
+        assert not rule.allowed(code)
+    # ... and the offboard (guided) loss keeps a hold, so the ground station can resume.
+    if autopilot == "px4":
+        assert {r.name: r for r in policy.rules("px4")}["COM_OBL_RC_ACT"].wanted == 5
 
 
 def test_ardupilot_rules_and_a_custom_policy():
