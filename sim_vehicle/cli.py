@@ -13,6 +13,7 @@ SIGINT/SIGTERM.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -31,10 +32,12 @@ from sim_vehicle.autopilot.runner import Rates, VehicleHost
 from sim_vehicle.autopilot.telemetry import LinkMode
 from sim_vehicle.clock import ClockError, SimClock
 from sim_vehicle.core import BankError
+from sim_vehicle.faults import FaultInput
+from sim_vehicle.lifetime import ORPHAN_MAX_SIM_S, OrphanError, OrphanRule
 from sim_vehicle.params import ParamsError, load_airframe
 
 SETUP_ERRORS = (ParamsError, ClockError, OriginError, PortError, BankError,
-                fleet_mod.FleetError)
+                fleet_mod.FleetError, OrphanError)
 
 
 class OptionError(Exception):
@@ -56,6 +59,27 @@ def _add_clock_args(p: argparse.ArgumentParser) -> None:
                    help="fleet epoch, a time.monotonic() reading [s] (default: now)")
     p.add_argument("--speedup", type=float, default=1.0,
                    help="simulated seconds per wall second (default 1)")
+
+
+def _add_orphan_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--exit-without-gcs", type=float, default=None, metavar="SIM_S",
+                   help="exit once no GCS HEARTBEAT was heard for SIM_S simulated seconds "
+                        "(counted from the start) and every vehicle is disarmed, e.g. after "
+                        "the ground station died and the vehicles' failsafe landed them "
+                        "(default: never; gcs fly passes it)")
+    p.add_argument("--exit-without-gcs-max", type=float, default=ORPHAN_MAX_SIM_S,
+                   metavar="SIM_S",
+                   help="with --exit-without-gcs: exit after SIM_S simulated seconds without "
+                        "a GCS even if vehicles are still armed (a failsafe that never lands, "
+                        "e.g. NAV_DLL_ACT 0 or 1; default %(default)g)")
+
+
+def _orphan_args(args: argparse.Namespace) -> list[str]:
+    """The options above as sim-fleet forwards them to each vehicle process."""
+    if args.exit_without_gcs is None:
+        return []
+    return ["--exit-without-gcs", repr(args.exit_without_gcs),
+            "--exit-without-gcs-max", repr(args.exit_without_gcs_max)]
 
 
 def vehicle_parser() -> argparse.ArgumentParser:
@@ -93,6 +117,13 @@ def vehicle_parser() -> argparse.ArgumentParser:
                         "path becomes the first instance (sim-fleet -- --stats-json "
                         "DIR/sim-{instance}.json gives each process its own file)")
     p.add_argument("--run-for", type=float, default=None, help="stop after this many wall s")
+    p.add_argument("--fault-port", type=int, default=None, metavar="PORT",
+                   help="take fault requests (JSON datagrams: silence, kill, drop, delay, "
+                        "clear; sim_vehicle/faults.py) on 127.0.0.1:PORT (0 = any free port, "
+                        "reported as fault_port in the ready line)")
+    p.add_argument("--fault-seed", type=int, default=0,
+                   help="seed of the drop fault's random draws (with the instance)")
+    _add_orphan_args(p)
     p.add_argument("--nice", type=int, default=0, metavar="N",
                    help="lower this process's CPU priority by N (os.nice, 0-19) so that a "
                         "ground station on the same machine is not preempted by the vehicles "
@@ -168,16 +199,32 @@ def _run_vehicles(args: argparse.Namespace, stop: _StopFlag) -> int:
         vehicles = build_vehicles(args)
         clock = SimClock.from_options(args.epoch, args.speedup)
         rates = Rates(args.physics_hz, args.control_hz, args.tick_hz)
-        host = VehicleHost(clock, load_airframe(args.params), vehicles, rates)
+        orphan = OrphanRule.from_options(args.exit_without_gcs, args.exit_without_gcs_max)
+        faults = None
+        if args.fault_port is not None:
+            faults = FaultInput(args.fault_port, [cfg.instance for cfg, _, _ in vehicles],
+                                args.fault_seed, clock.now_s)
+        try:
+            host = VehicleHost(clock, load_airframe(args.params), vehicles, rates, faults)
+        except BaseException:
+            if faults is not None:
+                faults.close()
+            raise
     except (OptionError, *SETUP_ERRORS) as exc:
         print(f"sim-vehicle: error: {exc}", file=sys.stderr)
         return 2
     try:
-        print(json.dumps({"event": "ready", "pid": os.getpid(), "vehicles": host.describe()}),
-              flush=True)
-        host.run(lambda: stop.stop, args.run_for)
+        ready = {"event": "ready", "pid": os.getpid(), "vehicles": host.describe()}
+        if faults is not None:
+            ready["fault_port"] = faults.port
+        print(json.dumps(ready), flush=True)
+        host.run(lambda: stop.stop or orphan.done(host), args.run_for)
+        if orphan.reason:
+            _say(f"sim-vehicle: exiting: {orphan.reason}")
     finally:
         host.close()
+        if faults is not None:
+            faults.close()
         if args.stats_json is not None:
             report = {"loop": host.stats.summary(host.count), "vehicles": host.counters()}
             path = Path(str(args.stats_json).replace("{instance}", str(args.instance)))
@@ -194,6 +241,7 @@ def fleet_parser() -> argparse.ArgumentParser:
     p.add_argument("--layout", default="grid", help="grid, line or csv:PATH (north,east,down)")
     p.add_argument("--spacing", type=float, default=2.0, help="grid/line spacing [m]")
     _add_clock_args(p)
+    _add_orphan_args(p)
     return p
 
 
@@ -216,7 +264,9 @@ def _run_fleet(args: argparse.Namespace, extra: list[str], stop: _StopFlag) -> i
         clock = SimClock.from_options(args.epoch, args.speedup)
         plans = [fleet_mod.ProcessPlan(p.first_instance + args.first_instance, p.homes_ned_m)
                  for p in fleet_mod.plan(args.count, per, homes)]
-        run = fleet_mod.Fleet(plans, clock.epoch_monotonic_s, clock.speedup, extra)
+        OrphanRule.from_options(args.exit_without_gcs, args.exit_without_gcs_max)
+        run = fleet_mod.Fleet(plans, clock.epoch_monotonic_s, clock.speedup,
+                              _orphan_args(args) + extra)
         run.start()
     except SETUP_ERRORS as exc:
         print(f"sim-fleet: error: {exc}", file=sys.stderr)
@@ -224,11 +274,23 @@ def _run_fleet(args: argparse.Namespace, extra: list[str], stop: _StopFlag) -> i
     try:
         for vehicle in run.vehicles:
             print(json.dumps({"event": "ready", **vehicle}), flush=True)
-        while not stop.stop and run.alive():
+        while not stop.stop:
+            codes = [c.poll() for c in run.children]
+            if any(c not in (None, 0) for c in codes):
+                return 1  # a vehicle process died: stop the others
+            if all(c == 0 for c in codes):  # every one exited by itself (--run-for, orphaned)
+                _say("sim-fleet: every vehicle process exited by itself")
+                return 0
             time.sleep(0.2)
-        return 0 if stop.stop else 1
+        return 0
     finally:
         run.stop()
+
+
+def _say(line: str) -> None:
+    """One line to stderr, which may be the pipe of a ground station that is gone."""
+    with contextlib.suppress(OSError):
+        print(line, file=sys.stderr, flush=True)
 
 
 if __name__ == "__main__":

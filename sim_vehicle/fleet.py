@@ -5,7 +5,9 @@ The launcher picks one epoch and speedup for the whole run, lays the spawn point
 one batched bank, each vehicle with its own ports and sysid), waits for every process to
 report its bound ports, and on SIGINT/SIGTERM stops every child by PID (SIGTERM, then SIGKILL
 after a grace period). A child that dies early (e.g. a port clash) stops the whole fleet with
-its error message.
+its error message; so does one that dies later with a non-zero code. Children that exit 0 by
+themselves (``--run-for``, ``--exit-without-gcs``: sim_vehicle/lifetime.py) end the fleet once
+all of them have.
 """
 
 from __future__ import annotations
@@ -163,7 +165,9 @@ class Fleet:
                                      f"{err[-1] if err else 'no message'}")
                 info = json.loads(line)
                 if info.get("event") == "ready":
-                    self.vehicles += [{**v, "pid": child.pid} for v in info["vehicles"]]
+                    faults = {"fault_port": info["fault_port"]} if "fault_port" in info else {}
+                    self.vehicles += [{**v, "pid": child.pid, **faults}
+                                      for v in info["vehicles"]]
                     pending.discard(child)
                     sel.unregister(child.stdout)
         sel.close()

@@ -5,17 +5,21 @@ processes form one process group that belongs to us), hands it the run's shared 
 (``--epoch``/``--speedup``), the scenario's spawn points (``--layout csv:``), its instances and,
 for a shared port, ``--gcs udpout:HOST:PORT --no-api-peer``. It waits for every vehicle's
 "ready" line. :meth:`stop` sends SIGTERM to that PID (sim-fleet stops its children), then,
-after a grace period, SIGKILL to the process group it created; should the ground station die
-without stopping it, the kernel sends sim-fleet SIGTERM (PR_SET_PDEATHSIG). Nothing else is
-ever signalled: a ground station that flies vehicles it did not start (``gcs fly --no-sim``)
-has no supervisor.
+after a grace period, SIGKILL to the process group it created. Nothing else is ever
+signalled: a ground station that flies vehicles it did not start (``gcs fly --no-sim``) has no
+supervisor.
+
+The fleet outlives a ground station that dies without stopping it (SIGKILL, a crash): its
+vehicles then run their own failsafes, as real vehicles would (docs/failsafe.md). It is
+started with ``--exit-without-gcs`` so that it ends by itself once no GCS HEARTBEAT came for
+``ORPHAN_AFTER_WALL_S`` and every vehicle is disarmed, or at the latest after
+``--exit-without-gcs-max`` (sim_vehicle/lifetime.py).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import ctypes
 import json
 import os
 import selectors
@@ -36,13 +40,11 @@ READY_TIMEOUT_S = 30.0
 STOP_GRACE_S = 6.0
 
 
-PR_SET_PDEATHSIG = 1
-
-
-def _die_with_parent() -> None:
-    """In the child before exec: SIGTERM when the parent thread ends (Linux; else nothing)."""
-    if sys.platform.startswith("linux"):
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM))
+# An orphaned fleet (its ground station gone) exits once it heard no GCS HEARTBEAT (1 Hz wall)
+# for this long of wall time and every vehicle is disarmed; passed as simulated seconds.
+ORPHAN_AFTER_WALL_S = 10.0
+# ... and at the latest after this long without a GCS, armed or not (a failsafe that hovers).
+ORPHAN_MAX_WALL_S = 300.0
 
 
 class SimStartError(UserError):
@@ -60,9 +62,10 @@ class FleetLaunch:
     shared_gcs_url: str | None = None  # e.g. "udpout:127.0.0.1:14550": one shared port
     own_origin: bool = False
     extra_args: tuple[str, ...] = ()
+    fault_inputs: bool = False  # each vehicle process takes fault requests (fault_ports())
 
     def vehicle_args(self) -> list[str]:
-        args = []
+        args = ["--fault-port", "0"] if self.fault_inputs else []
         if self.shared_gcs_url is not None:
             args += ["--gcs", self.shared_gcs_url, "--no-api-peer"]
         if self.own_origin:
@@ -85,15 +88,16 @@ class SimSupervisor:
         cmd = [str(exe), "--count", str(self.launch.count),
                "--first-instance", str(self.launch.first_instance),
                "--epoch", repr(self.clock.epoch_s), "--speedup", repr(self.clock.speedup),
-               "--layout", f"csv:{self._layout}"]
+               "--layout", f"csv:{self._layout}",
+               "--exit-without-gcs", repr(ORPHAN_AFTER_WALL_S * self.clock.speedup),
+               "--exit-without-gcs-max", repr(ORPHAN_MAX_WALL_S * self.clock.speedup)]
         if self.launch.per_process is not None:
             cmd += ["--per-process", str(self.launch.per_process)]
         return [*cmd, "--", *self.launch.vehicle_args()]
 
     def spawn(self) -> None:
-        """Start sim-fleet (returns at once). It gets SIGTERM if the thread that called this
-        ends (Linux PR_SET_PDEATHSIG), so a ground station killed with SIGKILL leaves no
-        vehicles behind: call it from a thread that lives as long as the fleet should."""
+        """Start sim-fleet (returns at once). It outlives us if we die without :meth:`stop`
+        (its vehicles fly their failsafes, then it exits by itself)."""
         fd, name = tempfile.mkstemp(prefix="gcs-spawn-", suffix=".csv")
         self._layout = Path(name)
         with os.fdopen(fd, "w", encoding="utf-8") as f:
@@ -101,8 +105,7 @@ class SimSupervisor:
             for p in np.asarray(self.launch.spawn_ned_m, float):
                 f.write(",".join(repr(float(v)) for v in p) + "\n")
         self.proc = subprocess.Popen(self.command(), stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True, start_new_session=True,
-                                     preexec_fn=_die_with_parent)
+                                     stderr=subprocess.PIPE, text=True, start_new_session=True)
 
     def start(self, timeout_s: float = READY_TIMEOUT_S) -> SimSupervisor:
         """Start the fleet and wait until every vehicle has bound its port."""
@@ -152,6 +155,12 @@ class SimSupervisor:
                     info = json.loads(line) if line.strip() else {}
                     if info.get("event") == "ready":
                         self.vehicles.append(info)
+
+    def fault_ports(self) -> dict[int, int]:
+        """Instance -> the UDP port (on 127.0.0.1) of its process's fault input
+        (``FleetLaunch.fault_inputs``; sim_vehicle/faults.py has the requests)."""
+        return {int(v["instance"]): int(v["fault_port"]) for v in self.vehicles
+                if "fault_port" in v}
 
     @property
     def pid(self) -> int | None:

@@ -4,16 +4,20 @@ The socket is bound without SO_REUSEADDR, so a second vehicle on the same port f
 with a :class:`PortError` naming the port, instead of silently sharing it. Peers are the
 configured destinations (the API peer 14540+i, ``--gcs`` URLs) plus up to ``MAX_LEARNED``
 addresses that sent us valid MAVLink (as PX4 answers whoever talks to it). Replies to a request
-go to the requester only; telemetry and STATUSTEXT go to every peer.
+go to the requester only; telemetry and STATUSTEXT go to every peer. With fault inputs
+(``sim-vehicle --fault-port``), every datagram in and out passes the vehicle's
+:class:`~sim_vehicle.faults.VehicleFaults` first (silence, drop, delay).
 """
 
 from __future__ import annotations
 
 import errno
 import socket
+from collections.abc import Callable
 
 from sim_vehicle.autopilot.autopilot import Autopilot
 from sim_vehicle.autopilot.ports import Peer, PortError
+from sim_vehicle.faults import VehicleFaults
 
 MAX_LEARNED = 8
 MAX_DATAGRAMS_PER_READ = 256  # bounded work per wake-up
@@ -31,6 +35,8 @@ class Endpoint:
         self._learned: list[Peer] = []
         self.send_errors = 0
         self.datagrams_in = 0
+        self.faults: VehicleFaults | None = None  # see attach_faults
+        self._now_s: Callable[[], float] = lambda: 0.0
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             sock.bind(bind)
@@ -55,7 +61,6 @@ class Endpoint:
 
     def receive(self, t_s: float) -> int:
         """Read every waiting datagram (bounded) and hand its messages to the autopilot."""
-        codec = self.autopilot.codec
         n = 0
         while n < MAX_DATAGRAMS_PER_READ:
             try:
@@ -65,13 +70,35 @@ class Endpoint:
             except ConnectionRefusedError:  # ICMP from an earlier send; nothing to read
                 continue
             n += 1
-            messages = codec.parse_datagram(data)
-            if messages:
-                self._learn((addr[0], addr[1]))
-            for msg in messages:
-                self.autopilot.handle(msg, (addr[0], addr[1]), t_s)
+            sender = (addr[0], addr[1])
+            if self.faults is None:
+                self._deliver(data, sender, t_s)
+            else:
+                for held, by in self.faults.inbound(t_s, data, sender):
+                    self._deliver(held, by, t_s)
         self.datagrams_in += n
         return n
+
+    def _deliver(self, data: bytes, sender: Peer, t_s: float) -> None:
+        messages = self.autopilot.codec.parse_datagram(data)
+        if messages:
+            self._learn(sender)
+        for msg in messages:
+            self.autopilot.handle(msg, sender, t_s)
+
+    def attach_faults(self, faults: VehicleFaults, now_s: Callable[[], float]) -> None:
+        """Route every datagram through ``faults`` (sim_vehicle/faults.py) on clock ``now_s``."""
+        self.faults = faults
+        self._now_s = now_s
+
+    def pump(self, t_s: float) -> None:
+        """Deliver and send the datagrams a delay fault held until ``t_s``."""
+        if self.faults is None:
+            return
+        for data, sender in self.faults.release_in(t_s):
+            self._deliver(data, sender, t_s)
+        for data, peer in self.faults.release_out(t_s):
+            self._sendto(data, peer)
 
     def _learn(self, addr: Peer) -> None:
         if addr in self._configured or addr in self._learned:
@@ -101,6 +128,13 @@ class Endpoint:
                 self._send(buf, peer)
 
     def _send(self, data: bytearray, peer: Peer) -> None:
+        if self.faults is None:
+            self._sendto(data, peer)
+            return
+        for out, to in self.faults.outbound(self._now_s(), data, peer):
+            self._sendto(out, to)
+
+    def _sendto(self, data: bytes | bytearray, peer: Peer) -> None:
         try:
             self.sock.sendto(data, peer)
         except OSError:  # e.g. ECONNREFUSED after an ICMP, ENOBUFS: drop it, count it

@@ -26,6 +26,7 @@ from sim_vehicle.autopilot.parameters import control_limits
 from sim_vehicle.autopilot.ports import Peer
 from sim_vehicle.clock import SimClock
 from sim_vehicle.core import Target, VehicleBank
+from sim_vehicle.faults import FaultInput
 from sim_vehicle.params import AirframeParams
 
 # A process that falls behind catches up (the vehicles keep flying their last targets through
@@ -91,8 +92,11 @@ class VehicleHost:
 
     def __init__(self, clock: SimClock, airframe: AirframeParams,
                  vehicles: list[tuple[VehicleConfig, Peer, list[Peer]]],
-                 rates: Rates = Rates()) -> None:
+                 rates: Rates = Rates(), faults: FaultInput | None = None) -> None:
         self.clock = clock
+        self.faults = faults
+        self.killed: set[int] = set()  # vehicle indices a kill fault took out
+        self._sel: selectors.BaseSelector | None = None
         self.rates = rates
         clock.sleep_until(0.0)  # an epoch in the future: start together at t = 0
         self.t0_s = clock.now_s()
@@ -109,6 +113,10 @@ class VehicleHost:
         except BaseException:
             self.close()
             raise
+        if faults is not None:
+            for ep in self.endpoints:
+                ep.attach_faults(faults.vehicles[ep.autopilot.config.instance], clock.now_s)
+            faults.on_kill = self._kill
         self._applied_target: list[Target | None] = [None] * len(vehicles)
         self._applied_armed = [False] * len(vehicles)
         self._limits_rev = [-1] * len(vehicles)
@@ -145,6 +153,9 @@ class VehicleHost:
         bank = self.bank
         snaps = bank.snapshots()
         for i, ap in enumerate(self.autopilots):
+            if i in self.killed:
+                continue
+            self.endpoints[i].pump(t)
             control = ap.tick(t, snaps.vehicle(i))
             if ap.params.revision != self._limits_rev[i]:
                 bank.set_limits(i, control_limits(ap.params))
@@ -159,9 +170,12 @@ class VehicleHost:
 
     def run(self, should_stop: Callable[[], bool], max_wall_s: float | None = None) -> None:
         """Serve until ``should_stop()`` is true (checked every wake-up) or max_wall_s passes."""
-        sel = selectors.DefaultSelector()
+        self._sel = sel = selectors.DefaultSelector()
         for k, ep in enumerate(self.endpoints):
-            sel.register(ep.sock, selectors.EVENT_READ, k)
+            if k not in self.killed:
+                sel.register(ep.sock, selectors.EVENT_READ, k)
+        if self.faults is not None:
+            sel.register(self.faults.sock, selectors.EVENT_READ, None)
         period = max(self.clock.wall_period_s(1.0 / self.rates.tick_hz),
                      1.0 / self.rates.max_wall_hz)
         self.stats.wall_start_s = start = time.monotonic()
@@ -174,6 +188,11 @@ class VehicleHost:
                     break
                 for key, _ in sel.select(max(0.0, deadline - wall)):
                     k = key.data
+                    if k is None:
+                        self.faults.serve()  # type: ignore[union-attr]
+                        continue
+                    if k in self.killed:  # killed by a request served in this same pass
+                        continue
                     self.endpoints[k].receive(self.clock.now_s())
                     self.endpoints[k].flush()
                 wall = time.monotonic()
@@ -186,6 +205,28 @@ class VehicleHost:
                         deadline = wall + period
         finally:
             sel.close()
+            self._sel = None
+
+    def _kill(self, instance: int) -> None:
+        """A kill fault: the vehicle's motors stop and its socket closes; it never comes back."""
+        k = next(i for i, ap in enumerate(self.autopilots) if ap.config.instance == instance)
+        self.killed.add(k)
+        self.bank.set_armed(k, False)
+        self.bank.set_target(k, None)
+        self._applied_armed[k] = False
+        self._applied_target[k] = None
+        if self._sel is not None:
+            self._sel.unregister(self.endpoints[k].sock)
+        self.endpoints[k].close()
+
+    def vehicles_done(self) -> bool:
+        """Every vehicle disarmed or killed (nothing of this process is flying)."""
+        return all(k in self.killed or not ap.commander.armed
+                   for k, ap in enumerate(self.autopilots))
+
+    def last_gcs_heartbeat_s(self) -> float:
+        """Simulated time of the newest GCS HEARTBEAT any vehicle heard (or the start)."""
+        return max([self.t0_s, *(ap.commander.gcs_heartbeat_t_s for ap in self.autopilots)])
 
     def counters(self) -> list[dict[str, object]]:
         out = []
