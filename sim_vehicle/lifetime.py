@@ -6,7 +6,8 @@ real vehicles' would), but must not run forever once it is gone. With
 
 - no vehicle of it heard a GCS HEARTBEAT for ``SIM_S`` simulated seconds (counted from the
   process start, so a ground station that died before the first heartbeat counts too), and
-  every vehicle is disarmed (landed and auto-disarmed, or killed by a fault); or
+  every vehicle has been disarmed (landed and auto-disarmed, or killed by a fault) for
+  ``DONE_LINGER_SIM_S``, so that at least one 1 Hz HEARTBEAT told any listener; or
 - no GCS was heard for ``--exit-without-gcs-max`` simulated seconds (default
   ``ORPHAN_MAX_SIM_S``), armed or not: the bound for failsafes that never land (PX4
   NAV_DLL_ACT 0 or 1 hover until the battery is empty).
@@ -23,6 +24,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 ORPHAN_MAX_SIM_S = 300.0  # COM_DL_LOSS_T's own maximum (PX4: 300 s)
+DONE_LINGER_SIM_S = 2.0  # two HEARTBEAT periods
 CHECK_PERIOD_WALL_S = 0.1  # the rule reads every vehicle: not at every wake-up of the loop
 
 
@@ -46,6 +48,7 @@ class OrphanRule:
     max_s: float = ORPHAN_MAX_SIM_S
     reason: str = ""  # set when done() first answers True
     _next_check_wall_s: float = -math.inf
+    _done_since_s: float | None = None
 
     @classmethod
     def from_options(cls, after_s: float | None, max_s: float) -> OrphanRule:
@@ -67,12 +70,18 @@ class OrphanRule:
         if now < self._next_check_wall_s:
             return False
         self._next_check_wall_s = now + CHECK_PERIOD_WALL_S
-        silent_s = host.sim_time_s() - host.last_gcs_heartbeat_s()
+        t_s = host.sim_time_s()
+        if not host.vehicles_done():
+            self._done_since_s = None
+        elif self._done_since_s is None:
+            self._done_since_s = t_s
+        silent_s = t_s - host.last_gcs_heartbeat_s()
         if silent_s > self.max_s:
             self.reason = (f"no GCS heartbeat for {silent_s:.1f} s (simulated), more than "
                            f"--exit-without-gcs-max {self.max_s:g}")
             return True
-        if silent_s > self.after_s and host.vehicles_done():
+        if (silent_s > self.after_s and self._done_since_s is not None
+                and t_s - self._done_since_s >= DONE_LINGER_SIM_S):
             self.reason = (f"no GCS heartbeat for {silent_s:.1f} s (simulated) and every "
                            "vehicle disarmed")
             return True

@@ -1,10 +1,10 @@
 """``gcs fly`` as a user runs it (a subprocess that starts its own sim fleet): hello4 end to end
 in real time, checked from its JSON summary and its tlog; Ctrl-C once holds, twice lands on
 planned spots; a vehicle going silent aborts the mission and the others land; --no-sim
-refuses bad failsafes and never stops vehicles it did not start; a SIGKILLed ground station
-leaves no simulated vehicle behind; bad input is one line, exit 2.
-Budget: ~85 s (hello4 real time ~25 s, Ctrl-C at speedup 2 ~10 s, lost vehicle ~16 s,
---no-sim ~14 s, kill ~5 s, bad input ~6 s)."""
+refuses bad failsafes and never stops vehicles it did not start; bad input is one line, exit 2.
+(A SIGKILLed ground station: tests/gcs/test_gcs_loss.py.)
+Budget: ~80 s (hello4 real time ~25 s, Ctrl-C at speedup 2 ~10 s, lost vehicle ~16 s,
+--no-sim ~14 s, bad input ~6 s)."""
 
 import json
 import os
@@ -269,33 +269,6 @@ def test_no_sim_refuses_bad_failsafes_then_flies_and_never_stops_vehicles_it_did
 def _children(pid: int) -> list[int]:
     text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
     return [int(c) for c in text.split()]
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux")
-def test_a_killed_ground_station_leaves_no_simulated_vehicle_behind(tmp_path):
-    path = scenario_copy(tmp_path, 96)
-    proc = subprocess.Popen([GCS, "fly", str(path), "-v"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=tmp_path)
-    stderr = StderrLines(proc)
-    sim_pid = None
-    try:
-        line = stderr.wait_for(r"simulated fleet up: sim-fleet pid \d+", 30)
-        sim_pid = int(re.search(r"pid (\d+)", line).group(1))
-        vehicles = _children(sim_pid)
-        assert vehicles  # the vehicle processes of that fleet
-        stderr.wait_for(r"phase 0: takeoff", 30)
-        proc.kill()  # no chance to clean up
-        proc.wait(10)
-        deadline = time.monotonic() + 10
-        while not all(pid_gone(p) for p in [sim_pid, *vehicles]):
-            assert time.monotonic() < deadline, "simulated vehicles outlived the ground station"
-            time.sleep(0.1)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        if sim_pid is not None and not pid_gone(sim_pid):  # (only if the test failed)
-            os.kill(sim_pid, signal.SIGTERM)  # the fleet our gcs fly started
 
 
 def test_a_lost_vehicle_aborts_the_mission_and_the_others_land(tmp_path):
