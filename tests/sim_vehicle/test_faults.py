@@ -70,6 +70,20 @@ class Peer:
                     return t - t0
         return None
 
+    def param_set(self, sysid: int, name: str, value: float) -> None:
+        msg = self.mav.param_set_encode(sysid, 1, name.encode(), value,
+                                        mavlink.MAV_PARAM_TYPE_REAL32)
+        self.sock.sendto(msg.pack(self.mav), self.binds[0])
+
+    def param_read(self, sysid: int, name: str, wait_s: float = 1.0) -> float | None:
+        msg = self.mav.param_request_read_encode(sysid, 1, name.encode(), -1)
+        self.sock.sendto(msg.pack(self.mav), self.binds[0])
+        for _, data in self.datagrams_until(time.monotonic() + wait_s):
+            for m in self.parser.parse_buffer(data) or []:
+                if m.get_type() == "PARAM_VALUE" and m.param_id == name:
+                    return m.param_value
+        return None
+
     def datagrams_until(self, end: float):
         while (left := end - time.monotonic()) > 0:
             self.sock.settimeout(left)
@@ -109,7 +123,8 @@ def test_silence_stops_telemetry_and_input_for_its_duration_then_resumes(peer):
     ack = peer.fault({"op": "silence", "instance": 41, "duration_s": 3.0})
     t_ack = time.monotonic()
     assert ack["ok"] is True
-    assert peer.ping(2, 1.0) is None  # nothing in (no reply), nothing out
+    assert peer.ping(2, 1.0) is None  # no reply
+    peer.param_set(42, "MIS_TAKEOFF_ALT", 7.0)  # nothing in: this never arrives
     got = peer.datagrams(4.0)
     assert got, "telemetry never resumed"
     gap = got[0][0] - t_ack
@@ -118,6 +133,9 @@ def test_silence_stops_telemetry_and_input_for_its_duration_then_resumes(peer):
     # upper bound tells "resumed after its duration" from "stayed silent", half a period on.
     assert 3.0 - 0.05 <= gap < 3.0 + 0.5, gap
     assert peer.ping(3, 1.0) is not None
+    assert peer.param_read(42, "MIS_TAKEOFF_ALT") == pytest.approx(2.5)  # the default, unset
+    peer.param_set(42, "MIS_TAKEOFF_ALT", 7.0)  # after the silence it does arrive
+    assert peer.param_read(42, "MIS_TAKEOFF_ALT") == pytest.approx(7.0)
 
 
 def test_kill_ends_the_vehicle_for_good_and_leaves_the_others(peer):
