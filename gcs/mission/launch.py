@@ -93,10 +93,9 @@ def sim_launch(scenario: Scenario, options: FlightOptions) -> FleetLaunch:
                         "(the simulator runs the per_vehicle and shared schemes)")
     per = options.per_process or balanced_per_process(fleet.count)
     # A fault input on every sim process when the fault schedule needs one.
-    extra = ("--fault-port", "0") if any(f.kind in SIM_FAULT_KINDS for f in options.faults) \
-        else ()
+    faults = any(f.kind in SIM_FAULT_KINDS for f in options.faults)
     return FleetLaunch(fleet.count, first, fleet.spawn_ned_m, per, shared, options.own_origin,
-                       extra_args=extra)
+                       fault_inputs=faults)
 
 
 def balanced_per_process(count: int, most: int = DEFAULT_PER_PROCESS) -> int:
