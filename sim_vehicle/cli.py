@@ -274,13 +274,21 @@ def _run_fleet(args: argparse.Namespace, extra: list[str], stop: _StopFlag) -> i
     try:
         for vehicle in run.vehicles:
             print(json.dumps({"event": "ready", **vehicle}), flush=True)
+        reported: set[int] = set()
         while not stop.stop:
             codes = [c.poll() for c in run.children]
-            if any(c not in (None, 0) for c in codes):
-                return 1  # a vehicle process died: stop the others
-            if all(c == 0 for c in codes):  # every one exited by itself (--run-for, orphaned)
-                _say("sim-fleet: every vehicle process exited by itself")
-                return 0
+            for child, code in zip(run.children, codes, strict=True):
+                if code not in (None, 0) and child.pid not in reported:
+                    # A vehicle process died (a crash, a kill): its vehicles are gone, as a
+                    # real vehicle that lost power; the others fly on.
+                    reported.add(child.pid)
+                    _say(f"sim-fleet: vehicle process {child.pid} exited with code {code}; "
+                         "the others go on")
+            if all(c is not None for c in codes):
+                if all(c == 0 for c in codes):  # each exited by itself (--run-for, orphaned)
+                    _say("sim-fleet: every vehicle process exited by itself")
+                    return 0
+                return 1
             time.sleep(0.2)
         return 0
     finally:

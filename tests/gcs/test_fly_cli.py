@@ -232,6 +232,7 @@ def test_no_sim_refuses_bad_failsafes_then_flies_and_never_stops_vehicles_it_did
     ours = SimSupervisor(FleetLaunch(4, 92, sc.fleet.spawn_ned_m, 4), SharedClock())
     try:
         ours.start()
+        kids = _children(ours.pid)
         refused = subprocess.run([GCS, "fly", str(path), "--no-sim"], capture_output=True,
                                  text=True, timeout=60, cwd=tmp_path)
         assert refused.returncode == 2, refused.stderr
@@ -251,7 +252,9 @@ def test_no_sim_refuses_bad_failsafes_then_flies_and_never_stops_vehicles_it_did
         assert "sim_pid" not in summary
         assert [p["kind"] for p in summary["phases"]] == ["takeoff", "land"]
         time.sleep(0.5)
-        assert ours.alive()  # sim-fleet exits when any of its vehicles dies
+        assert ours.alive()
+        assert kids
+        assert not any(pid_gone(k) for k in kids)  # every vehicle process still runs
         tracks, armed = read_tlog(tlog)
         for k, sysid in enumerate(sc.fleet.sysids):
             assert tracks[sysid][:, 2].min() < -1.7
