@@ -1,4 +1,5 @@
-"""Dynamics: eq.1 / eq.6 / eq.10, RK4 against solve_ivp, analytic oracles, ground contact.
+"""Dynamics: eq.1 / eq.6, analytic oracles, ground contact (eq.10 vs an independent
+model and solve_ivp: test_dynamics_oracle.py).
 
 Budget: ~3 s.
 """
@@ -8,8 +9,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import pytest
-from scipy.integrate import solve_ivp
 
 from sim_vehicle.dynamics.ground import apply_ground_contact
 from sim_vehicle.dynamics.integrator import rk4_step
@@ -62,42 +61,6 @@ def test_mixer_matrix_is_eq6_of_eq1():
     f, tau = rotor_forces(w, PARAMS.k_f_n_s2, PARAMS.k_tau_n_m_s2)
     np.testing.assert_allclose(np.square(w) @ mixer_matrix(PARAMS.k_f_n_s2,
                                                            PARAMS.k_tau_n_m_s2).T, mix(f, tau))
-
-
-def _motor_profile(t_s: float) -> np.ndarray:
-    """Piecewise-constant commands, a new value every 0.1 s around hover."""
-    k = int(t_s / 0.1 + 1e-9)
-    wh = PARAMS.hover_omega_rad_s
-    return wh + np.array([30 * np.sin(0.7 * k), 25 * np.cos(1.1 * k),
-                          -20 * np.sin(0.5 * k + 1), 15 * np.cos(0.3 * k)])
-
-
-@pytest.mark.parametrize("gyroscopic", [False, True])
-def test_rk4_matches_solve_ivp_on_eq10(gyroscopic):
-    params = dataclasses.replace(PARAMS, gyroscopic=gyroscopic)
-    model = QuadModel(params)
-    s0 = QuadState.zeros(1)
-    s0.vel[:] = [1.0, 0.5, -0.2]
-    s0.att[:] = [0.05, -0.03, 0.2]
-    s0.att_rate[:] = [0.1, -0.2, 0.3]
-    s0.omega[:] = PARAMS.hover_omega_rad_s
-    x = s0.data.copy()
-    for n in range(round(2.0 / DT)):
-        cmd = _motor_profile(n * DT)[None]
-        x = rk4_step(lambda s, c=cmd: model.derivative(s, c), x, DT)
-    y = s0.data[0].copy()
-    for k in range(20):  # solve_ivp per constant-command segment (no discontinuity inside)
-        cmd = _motor_profile(k * 0.1)[None]
-        sol = solve_ivp(lambda _t, s, c=cmd: model.derivative(s[None], c)[0],
-                        (k * 0.1, (k + 1) * 0.1), y, method="DOP853", rtol=1e-12, atol=1e-12)
-        y = sol.y[:, -1]
-    got, ref = QuadState(x), QuadState(y[None])
-    assert np.abs(ref.att).max() > 0.3  # the profile really is non-trivial (large angles)
-    for name in ("pos", "vel", "att", "att_rate"):
-        np.testing.assert_allclose(getattr(got, name), getattr(ref, name), rtol=0, atol=1e-6,
-                                   err_msg=name)
-    np.testing.assert_allclose(got.omega, ref.omega, rtol=1e-8)
-    np.testing.assert_allclose(got.energy, ref.energy, rtol=1e-9)
 
 
 def test_hover_needs_u1_equal_weight_and_stays_put():
