@@ -1,5 +1,9 @@
 """MPC (eq.11) on OSQP: LQR oracle, constraints on the prediction, fixed sparsity, fallbacks.
 
+The oracles here build their own double integrator (exact ZOH, written below) and bounds
+(g·tan(tilt) and the inscribed octagon's cos(π/8)); nothing of the MPC's model or QP is reused.
+The Clarabel comparison of the whole QP solution is in test_mpc_oracle.py.
+
 Budget: ~3 s.
 """
 
@@ -11,13 +15,28 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from gcs.local_planning.model import DoubleIntegrator
 from gcs.local_planning.mpc import MpcProblem, MpcSolver, PlanStatus, braking_accelerations
 from gcs.local_planning.params import LocalPlanningParamError, MpcParams
 from gcs.local_planning.planes import PlaneSet
-from gcs.local_planning.qp import OCTAGON
 
 TIGHT = MpcParams(eps_abs=1e-7, eps_rel=1e-7, max_iter=20000)
+OCTAGON = math.cos(math.pi / 8)  # apothem / circumradius of the regular octagon
+
+
+def _double_integrator(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """x = [p, v], a held over dt: p' = p + dt v + dt²/2 a, v' = v + dt a (exact ZOH)."""
+    a = np.block([[np.eye(3), dt * np.eye(3)], [np.zeros((3, 3)), np.eye(3)]])
+    b = np.vstack([0.5 * dt * dt * np.eye(3), dt * np.eye(3)])
+    return a, b
+
+
+def _rollout(dt: float, x0: np.ndarray, acc: np.ndarray) -> np.ndarray:
+    """States x_0..x_N by stepping the double integrator one input at a time."""
+    a, b = _double_integrator(dt)
+    xs = [np.asarray(x0, float)]
+    for u in acc:
+        xs.append(a @ xs[-1] + b @ u)
+    return np.array(xs)
 
 
 def _riccati_first_input(a, b, q, r, q_n, refs, x0):
@@ -53,7 +72,7 @@ def test_unconstrained_first_input_equals_finite_horizon_lqr(terminal):
     params = MpcParams(eps_abs=1e-8, eps_rel=1e-8, max_iter=50000,
                        terminal_q_multiple=terminal)
     n, dt = params.horizon_steps, params.dt_s
-    model = DoubleIntegrator(dt)
+    a_mat, b_mat = _double_integrator(dt)
     t = dt * np.arange(n + 1)
     ref_pos = np.column_stack([0.5 * t, 0.2 * np.sin(t), -2.0 - 0.1 * t])
     ref_vel = np.column_stack([0.5 + 0 * t, 0.2 * np.cos(t), -0.1 + 0 * t])
@@ -62,11 +81,8 @@ def test_unconstrained_first_input_equals_finite_horizon_lqr(terminal):
     assert plan.status is PlanStatus.OPTIMAL
     q = np.diag([params.q_pos] * 3 + [params.q_vel] * 3)
     r = params.r_acc * np.eye(3)
-    if terminal == 0.0:
-        q_n = scipy.linalg.solve_discrete_are(model.a_mat, model.b_mat, q, r)
-    else:
-        q_n = terminal * q
-    expected = _riccati_first_input(model.a_mat, model.b_mat, q, r, q_n,
+    q_n = scipy.linalg.solve_discrete_are(a_mat, b_mat, q, r) if terminal == 0.0 else terminal * q
+    expected = _riccati_first_input(a_mat, b_mat, q, r, q_n,
                                     np.hstack([ref_pos, ref_vel]), x0)
     # No bound may be active for this to be the LQR solution.
     assert np.all(np.abs(plan.trajectory.acc_ned_m_s2) < 0.9 * params.acc_up_max_m_s2 * OCTAGON)
@@ -89,7 +105,7 @@ def test_prediction_respects_dynamics_and_bounds_when_saturated():
     assert np.hypot(vel[:, 0], vel[:, 1]).max() <= params.vel_xy_max_m_s + 1e-6
     assert vel[:, 2].min() >= -params.vel_up_max_m_s - 1e-6
     # Trajectory is the exact rollout of its accelerations.
-    xs = DoubleIntegrator(params.dt_s).rollout(np.r_[tr.pos_ned_m[0], vel[0]], acc[:-1])
+    xs = _rollout(params.dt_s, np.r_[tr.pos_ned_m[0], vel[0]], acc[:-1])
     np.testing.assert_allclose(xs[:, :3], tr.pos_ned_m, atol=1e-9)
     np.testing.assert_allclose(tr.t_s, params.dt_s * np.arange(n + 1))
 
