@@ -1,9 +1,8 @@
-"""Validity checker: exact points against the primitives, conservative segments (oracle:
-dense sampling of the exact signed distance), clear messages, and the problem/param types."""
+"""Validity checker: exact points against the primitives, clear messages, and the
+problem/param types. Segments against an exact geometric oracle: test_segment_oracle.py."""
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gcs.global_planning.problem import (
@@ -41,20 +40,6 @@ def test_is_valid_matches_signed_distances_exactly():
     inside = WORLD.bounds.contains(p)
     np.testing.assert_array_equal(chk.is_valid(p), inside & (d >= CLEAR))
     np.testing.assert_allclose(chk.clearance(p), d)
-
-
-@settings(max_examples=150, deadline=None)
-@given(a=point, b=point)
-def test_segment_valid_is_conservative_and_tight(a, b):
-    chk = ValidityChecker(WORLD, CLEAR, tol_m=1e-3)
-    true_min = chk.segment_min_margin(a, b, spacing_m=2e-4)  # lower bound within 1e-4 m
-    ok = chk.segment_valid(a, b)
-    if ok:
-        # Accepted segments never enter the clearance zone (up to the oracle's own bound).
-        assert true_min >= -1e-4
-    if true_min >= 1e-3:
-        # Anything with at least tol/2 of margin must be accepted.
-        assert ok
 
 
 def test_segment_through_a_thin_gap_is_rejected_even_with_valid_ends():
@@ -174,20 +159,3 @@ def test_capped_margin_of_big_batches_equals_brute_force(cap):
     d = np.min([o.signed_distance(p) for o in world.obstacles], axis=0) - CLEAR
     expected = np.minimum(np.minimum(d, world.bounds.distance_inside(p)), cap)
     np.testing.assert_allclose(chk.margin(p, cap), expected, rtol=0, atol=1e-12)
-
-
-def test_segments_in_a_crowded_world_agree_with_dense_sampling():
-    world = _crowded_world(8)
-    chk = ValidityChecker(world, CLEAR)
-    rng = np.random.default_rng(2)
-    a = rng.uniform([-9.5, -9.5, -7.5], [9.5, 9.5, -0.5], size=(120, 3))
-    b = a + rng.normal(0.0, 2.0, size=(120, 3))
-    b = np.clip(b, [-9.5, -9.5, -7.5], [9.5, 9.5, -0.5])
-    ok = chk.segments_valid(a, b)
-    for i in range(len(a)):
-        true_min = chk.segment_min_margin(a[i], b[i], spacing_m=1e-3)  # ≤ true, by ≤ 0.5 mm
-        if ok[i]:
-            assert true_min >= -5e-4
-        elif true_min >= 1e-3:
-            raise AssertionError(f"segment {i} has margin {true_min:.4f} m but was rejected")
-    assert 10 < ok.sum() < 110
