@@ -40,6 +40,7 @@ from hypothesis import strategies as st
 from gcs.global_planning.validity import ValidityChecker
 from gcs.model.geometry import Box, Cylinder, Sphere
 from gcs.model.world import Bounds, World
+from tests.gcs.test_validity import _crowded_world  # 30 random primitives, same bounds
 
 ROUND_M = 1e-9
 CLEAR = 0.3
@@ -58,13 +59,20 @@ WORLD = World(
 )
 
 
+def _direction(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """b − a with components below 1e-12 m set to 0 (no overflowing breakpoints; the
+    distance changes by at most that much)."""
+    d = b - a
+    return np.where(np.abs(d) < 1e-12, 0.0, d)
+
+
 def _on_segment(a: np.ndarray, b: np.ndarray, ts: np.ndarray) -> np.ndarray:
     ts = np.clip(np.asarray(ts, float), 0.0, 1.0)
     return a[None, :] + ts[:, None] * (b - a)[None, :]
 
 
 def seg_sphere(a: np.ndarray, b: np.ndarray, centre: np.ndarray, radius: float) -> float:
-    d = b - a
+    d = _direction(a, b)
     dd = float(d @ d)
     t = 0.0 if dd == 0.0 else float(np.clip((centre - a) @ d / dd, 0.0, 1.0))
     return float(np.linalg.norm(a + t * d - centre)) - radius
@@ -72,7 +80,7 @@ def seg_sphere(a: np.ndarray, b: np.ndarray, centre: np.ndarray, radius: float) 
 
 def seg_box(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
     """Unsigned distance (0 when the segment meets the box)."""
-    d = b - a
+    d = _direction(a, b)
 
     def dist2(ts: np.ndarray) -> np.ndarray:
         p = _on_segment(a, b, ts)
@@ -119,7 +127,7 @@ def _real_roots(coef) -> list[float]:
 def seg_cylinder(a: np.ndarray, b: np.ndarray, centre_ne: np.ndarray, radius: float,
                  z_top: float, z_bottom: float) -> float:
     """Unsigned distance to the solid cylinder (disc of ``radius`` × [z_top, z_bottom])."""
-    d = b - a
+    d = _direction(a, b)
     h0 = a[:2] - centre_ne
     hd = d[:2]
     q = np.array([h0 @ h0, 2 * h0 @ hd, hd @ hd])  # ρ² = q0 + q1 t + q2 t², ascending
@@ -260,23 +268,6 @@ def test_segments_grazing_each_obstacle_obey_the_contract(which, delta, u, v, w,
     # The construction's own distance is an upper bound of the exact one (other obstacles may
     # be nearer), and equals it where this obstacle is the nearest.
     assert m <= delta + ROUND_M
-
-
-def _crowded_world(seed: int) -> World:
-    rng = np.random.default_rng(seed)
-    shapes = []
-    for _ in range(30):
-        c = rng.uniform([-9, -9, -7], [9, 9, -1])
-        kind = rng.integers(3)
-        if kind == 0:
-            half = rng.uniform(0.1, 1.0, 3)
-            shapes.append(Box(c - half, c + half))
-        elif kind == 1:
-            shapes.append(Cylinder(c[:2], rng.uniform(0.1, 0.8), z_top_ned_m=c[2] - 1.0,
-                                   z_bottom_ned_m=c[2] + 1.0))
-        else:
-            shapes.append(Sphere(c, rng.uniform(0.1, 1.0)))
-    return World(Bounds(LO, HI), tuple(shapes))
 
 
 def test_segments_in_a_crowded_world_obey_the_contract():
