@@ -1,6 +1,6 @@
 """Plane construction (Fig 4): geometry properties with hypothesis, selection, prediction.
 
-Budget: ~4 s.
+Budget: ~10 s (the brute-force oracles at the end take most of it).
 """
 
 from __future__ import annotations
@@ -180,3 +180,119 @@ def test_neighbour_table_skips_own_id_and_bad_entries():
     assert table.ids.tolist() == [0, 1, 2, 3]
     assert table.without(2).ids.tolist() == [0, 1, 3]
     assert table.predicted_ned_m.shape == (4, 5, 3)
+
+
+# ---- brute-force oracles of the planes' safe sides (own geometry, public build_planes) --------
+# A wrong normal (sign, axis, or the wrong kind of neighbour plane) puts points of the obstacle's
+# safety zone, or of the pair's exclusion cylinder, on the allowed side. These tests sample the
+# allowed side densely near the obstacle and measure with distances written here, not with
+# gcs's shapes or SeparationSpec methods: the sphere |x − c| − r, the solid vertical cylinder
+# hypot(max(0, ρ − r), max(0, z_top − z, z − z_bottom)), and the spec's exclusion cylinder
+# "closer than horizontal_m horizontally and than vertical_m vertically" between two points.
+# They also check that a vehicle (or pair) already clear is not cut off by its own plane(s).
+# A correct plane needs no tolerance beyond rounding (1e-9 m): every sampled point must keep
+# the clearance exactly.
+
+DT_S = 0.1
+STEPS = 20
+T_REL = DT_S * np.arange(1, STEPS + 1)
+SPEC = SeparationSpec()
+OB_MARGIN_M = 0.3
+NB_MARGIN_M = 0.1
+
+
+def _plane_grid(normal, offset, around, half_m, count, pushes=(0.0, 0.05, 0.5)):
+    """Points of n·x ≥ b: a count × count grid on the plane, centred on the foot of
+    ``around``, and the same grid pushed by each of ``pushes`` (m) to the allowed side."""
+    n = np.asarray(normal, float)
+    foot = around + (offset - n @ around) * n
+    t1 = np.cross(n, [0.0, 0.0, 1.0] if abs(n[2]) < 0.9 else [1.0, 0.0, 0.0])
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    u = np.linspace(-half_m, half_m, count)
+    uu, ww = np.meshgrid(u, u, indexing="ij")
+    flat = foot + uu.reshape(-1, 1) * t1 + ww.reshape(-1, 1) * t2
+    return np.vstack([flat + s * n for s in pushes]), (t1, t2)
+
+
+def _solid_distance(x, centre, radius, height):
+    """Unsigned distance of points x (M, 3) to the sphere (height None) or to the vertical
+    cylinder standing on its base ``centre`` (NED: it spans z in [base − height, base])."""
+    if height is None:
+        return np.maximum(np.linalg.norm(x - centre, axis=1) - radius, 0.0)
+    rho = np.hypot(x[:, 0] - centre[0], x[:, 1] - centre[1])
+    z_top, z_bottom = centre[2] - height, centre[2]
+    ez = np.maximum(0.0, np.maximum(z_top - x[:, 2], x[:, 2] - z_bottom))
+    return np.hypot(np.maximum(rho - radius, 0.0), ez)
+
+
+def _inside_spec_cylinder(x, y):
+    """(M, K) bool: points x (M, 3) and y (K, 3) closer than the separation spec allows."""
+    d = x[:, None, :] - y[None, :, :]
+    return (np.hypot(d[..., 0], d[..., 1]) < SPEC.horizontal_m) & (
+        np.abs(d[..., 2]) < SPEC.vertical_m)
+
+
+@settings(max_examples=60, deadline=None)
+@given(p0=point, v_veh=point, o0=point, v_ob=point, r=st.floats(0.2, 1.5),
+       height=st.one_of(st.none(), st.floats(0.5, 4.0)))
+def test_obstacle_planes_allowed_side_keeps_clearance_brute_force(p0, v_veh, o0, v_ob, r,
+                                                                   height):
+    p_veh = p0 + 0.3 * v_veh * T_REL[:, None]
+    planes = build_planes(p_veh, 0.0, DT_S, [ObstacleObservation(o0, 0.3 * v_ob, r, height)],
+                          [], SPEC, OB_MARGIN_M, NB_MARGIN_M, max_planes=4, range_m=100.0)
+    clearance = SPEC.vehicle_radius_m + OB_MARGIN_M
+    assert planes.active[:, 0].all()
+    for k in range(STEPS):
+        centre = o0 + 0.3 * v_ob * T_REL[k]  # the obstacle predicted at constant velocity
+        n, b = planes.normals[k, 0], planes.offsets[k, 0]
+        assert abs(np.linalg.norm(n) - 1.0) < 1e-9
+        extent = r + clearance + (height or 0.0) + 1.0
+        pts, _ = _plane_grid(n, b, centre, extent, 41)
+        assert _solid_distance(pts, centre, r, height).min() >= clearance - 1e-9, k
+        own = _solid_distance(p_veh[k:k + 1], centre, r, height)[0]
+        if own >= clearance:  # a vehicle already clear is never cut off by its plane
+            assert n @ p_veh[k] >= b - 1e-9, k
+        # The plane touches the safety zone (not a needlessly far plane): the grid's nearest
+        # point is within one grid spacing of the clearance.
+        assert _solid_distance(pts, centre, r, height).min() <= clearance + 2.0 * extent / 40, k
+
+
+@settings(max_examples=40, deadline=None)
+@given(p0=point, vp=point, q0=point, vq=point)
+def test_neighbour_planes_allowed_sides_are_separated_brute_force(p0, vp, q0, vq):
+    """Both vehicles build their planes (public build_planes, constant-velocity neighbours);
+    any point on 1's allowed side and any point on 2's are outside the spec's cylinder."""
+    vp, vq = 0.3 * vp, 0.3 * vq
+    path_1 = p0 + vp * T_REL[:, None]
+    path_2 = q0 + vq * T_REL[:, None]
+    pl_1 = build_planes(path_1, 0.0, DT_S, [], [NeighbourObservation(2, q0, vq)], SPEC,
+                        OB_MARGIN_M, NB_MARGIN_M, max_planes=4, range_m=100.0, own_id=1)
+    pl_2 = build_planes(path_2, 0.0, DT_S, [], [NeighbourObservation(1, p0, vp)], SPEC,
+                        OB_MARGIN_M, NB_MARGIN_M, max_planes=4, range_m=100.0, own_id=2)
+    assert pl_1.active[:, 0].all()
+    assert pl_2.active[:, 0].all()
+    for k in range(0, STEPS, 3):
+        mid = 0.5 * (path_1[k] + path_2[k])
+        x, basis = _plane_grid(pl_1.normals[k, 0], pl_1.offsets[k, 0], mid, 2.0, 17,
+                               pushes=(0.0, 0.3))
+        # The same tangent offsets on plane 2, so the nearest pairs are sampled.
+        n2, b2 = pl_2.normals[k, 0], pl_2.offsets[k, 0]
+        foot_2 = mid + (b2 - n2 @ mid) * n2
+        u = np.linspace(-2.0, 2.0, 17)
+        uu, ww = np.meshgrid(u, u, indexing="ij")
+        y = foot_2 + uu.reshape(-1, 1) * basis[0] + ww.reshape(-1, 1) * basis[1]
+        y = np.vstack([y, y + 0.3 * n2])
+        assert np.all(x @ pl_1.normals[k, 0] >= pl_1.offsets[k, 0] - 1e-9)
+        assert np.all(y @ n2 >= b2 - 1e-9)
+        assert not _inside_spec_cylinder(x, y).any(), k
+        # A pair already separated with the margin is not cut off: each vehicle's own
+        # prediction is on its allowed side. Side by side (d_h / h ≥ |d_z| / v) the plane
+        # is vertical and needs d_h ≥ h + margin; stacked, horizontal, |d_z| ≥ v + margin.
+        gap = path_1[k] - path_2[k]
+        d_h, d_z = np.hypot(gap[0], gap[1]), abs(gap[2])
+        side_by_side = d_h / SPEC.horizontal_m >= d_z / SPEC.vertical_m
+        if (d_h >= SPEC.horizontal_m + NB_MARGIN_M if side_by_side
+                else d_z >= SPEC.vertical_m + NB_MARGIN_M):
+            assert pl_1.normals[k, 0] @ path_1[k] >= pl_1.offsets[k, 0] - 1e-9, k
+            assert n2 @ path_2[k] >= b2 - 1e-9, k
