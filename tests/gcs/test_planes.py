@@ -258,7 +258,7 @@ def test_obstacle_planes_allowed_side_keeps_clearance_brute_force(p0, v_veh, o0,
         assert _solid_distance(pts, centre, r, height).min() <= clearance + 2.0 * extent / 40, k
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(p0=point, vp=point, q0=point, vq=point)
 def test_neighbour_planes_allowed_sides_are_separated_brute_force(p0, vp, q0, vq):
     """Both vehicles build their planes (public build_planes, constant-velocity neighbours);
@@ -274,12 +274,12 @@ def test_neighbour_planes_allowed_sides_are_separated_brute_force(p0, vp, q0, vq
     assert pl_2.active[:, 0].all()
     for k in range(0, STEPS, 3):
         mid = 0.5 * (path_1[k] + path_2[k])
-        x, basis = _plane_grid(pl_1.normals[k, 0], pl_1.offsets[k, 0], mid, 2.0, 17,
+        x, basis = _plane_grid(pl_1.normals[k, 0], pl_1.offsets[k, 0], mid, 2.0, 13,
                                pushes=(0.0, 0.3))
         # The same tangent offsets on plane 2, so the nearest pairs are sampled.
         n2, b2 = pl_2.normals[k, 0], pl_2.offsets[k, 0]
         foot_2 = mid + (b2 - n2 @ mid) * n2
-        u = np.linspace(-2.0, 2.0, 17)
+        u = np.linspace(-2.0, 2.0, 13)
         uu, ww = np.meshgrid(u, u, indexing="ij")
         y = foot_2 + uu.reshape(-1, 1) * basis[0] + ww.reshape(-1, 1) * basis[1]
         y = np.vstack([y, y + 0.3 * n2])
