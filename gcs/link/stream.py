@@ -35,6 +35,10 @@ Rules (each enforced here, each tested):
   is invalid (no position yet, unknown frame offset, outside the fence) nothing is sent.
 - Streaming for a vehicle may start before the switch to offboard (PX4 requires a fresh
   setpoint to engage it).
+- An optional setpoint filter (:meth:`SetpointStream.set_filter`, e.g. the safety supervisor)
+  sees every setpoint about to go out, sampled or hold, as ``(sysid, t_s, setpoint)`` and
+  returns the one to send; what it returns passes the same checks (a refused filtered sample
+  falls back to the hold; a refused filtered hold sends the hold unfiltered).
 """
 
 from __future__ import annotations
@@ -59,6 +63,7 @@ from gcs.model.world import Bounds
 MIN_RATE_HZ = 2.0
 SUB_TICKS = 10  # phase slots per period (vehicle k sends in slot k mod SUB_TICKS)
 _ZERO3 = np.zeros(3)
+SetpointFilter = Callable[[int, float, Setpoint], Setpoint]  # (sysid, t_s shared, sample)
 
 
 class StreamRateError(ValueError):
@@ -146,6 +151,7 @@ class SetpointStream:
         self._index = 0  # the scheduled sub-tick: period · sub_ticks + slot
         self._deadline = 0.0
         self._hooked = not serve_on_read  # poll_due registered with the network (or not wanted)
+        self._filter: SetpointFilter | None = None
 
     # ------------------------------------------------------------ API
     def set_reference(self, sysid: int, reference: Reference) -> None:
@@ -183,6 +189,10 @@ class SetpointStream:
         """``sysid``'s phase slot: it is sent ``slot · period_s / sub_ticks`` s into each period."""
         entry = self._entries.get(sysid)
         return None if entry is None else entry.slot
+
+    def set_filter(self, setpoint_filter: SetpointFilter | None) -> None:
+        """Pass every setpoint about to be sent through ``setpoint_filter`` (None: none)."""
+        self._filter = setpoint_filter
 
     def on_refused(self, listener: Callable[[SetpointRefused], None]) -> None:
         self._listeners.append(listener)
@@ -282,6 +292,8 @@ class SetpointStream:
         ref = entry.reference
         if ref is not None and not ref.expired(t):
             sp = ref.sample(t)
+            if self._filter is not None:
+                sp = self._filter(sysid, t, sp)
             reason = self._invalid(sp.pos_ned_m, sp.yaw_rad, sp)
             if reason:
                 self._refuse(sysid, entry, t, reason)
@@ -291,6 +303,10 @@ class SetpointStream:
             sp = entry.hold or self._latch_hold(sysid, entry, t)
             if sp is None:
                 return
+            if self._filter is not None:
+                filtered = self._filter(sysid, t, sp)
+                if not self._invalid(filtered.pos_ned_m, filtered.yaw_rad, filtered):
+                    sp = filtered
         own = Setpoint(t, sp.pos_ned_m - offset, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
         try:
             compid = self.target_compid
