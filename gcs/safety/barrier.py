@@ -17,11 +17,12 @@ dynamics is ḣ = A ḋ/√(2A(d − D_eff)) + (‖Δv_⊥‖²)/d + nᵀ(u_i �
 turn of n, is 0 for the vertical component), so the barrier condition ḣ + γ h ≥ 0 is one
 linear row per pair:
 
-    nᵀ(u_i − u_j) ≥ b = −γ h − A ḋ/√(2A(d − D_eff)) − ‖Δv_⊥‖²/d,   capped at b ≤ A.
+    nᵀ(u_i − u_j) ≥ b = −γ h − A ḋ/√(2A(d − D_eff)) − ‖Δv_⊥‖²/d,   capped at b ≤ A,
 
-On h ≥ 0 the cap never binds (there −ḋ ≤ √(2A(d − D_eff)), so b ≤ A); below it, it asks the
-pair for its full braking A along n instead of an impossible recovery, so a lone pair's row is
-always feasible (A ≤ 2 a_max ≤ the most n ᵀ(u_i − u_j) the box allows).
+and b = A inside the component (d < D_eff). On h ≥ 0 the cap never binds (there
+−ḋ ≤ √(2A(d − D_eff)), so b ≤ A); below it, it asks the pair for its full braking A along n
+instead of an impossible recovery, so a lone pair's row is always feasible (A ≤ 2 a_max ≤ the
+most nᵀ(u_i − u_j) the box allows).
 
 **Cylinder.** ratio ≥ 1 holds when either component keeps d ≥ D. The pair is constrained on
 the component with the larger h: max(h_h, h_v) is the nonsmooth barrier of the union of the two
@@ -58,7 +59,7 @@ from gcs.errors import UserError
 from gcs.model.separation import SeparationSpec
 
 HORIZONTAL, VERTICAL = 0, 1  # barrier component of a pair (BarrierResult.mode)
-_SLACK_MIN_M = 1e-3  # d − D_eff floor inside the derivative's square root
+_SLACK_MIN_M = 1e-12  # d − D_eff floor inside the derivative's square root (no 1/0)
 _TIGHTEN_M_S2 = 1e-5  # rows are solved this much tighter, so OSQP's tolerance lands inside
 _ROW_TOL_M_S2 = 1e-6  # a row counts as satisfied / binding within this
 
@@ -240,7 +241,9 @@ def pair_rows(dp: np.ndarray, dv: np.ndarray, e_p_m: np.ndarray, e_v_m_s: np.nda
         if turn:  # ‖Δv_ne‖² − ḋ² = the horizontal relative velocity across n, squared
             across2 = np.maximum(dv[:, 0] ** 2 + dv[:, 1] ** 2 - rdot**2, 0.0)
             drift = drift + across2 / np.maximum(d, _SLACK_MIN_M)
-        out.append((normal, h, np.minimum(-params.gamma_1_s * h - drift, a)))
+        # Inside the component the pair is asked for its full braking A apart (recovery).
+        bound = np.where(slack > 0.0, np.minimum(-params.gamma_1_s * h - drift, a), a)
+        out.append((normal, h, bound))
     vertical = out[1][1] > out[0][1]
     pick = vertical[:, None]
     return PairRows(np.where(vertical, VERTICAL, HORIZONTAL).astype(np.int8),
