@@ -117,7 +117,7 @@ class BarrierResult:
 
     status: FilterStatus
     u_ned_m_s2: np.ndarray  # the accelerations to command (braking ones when status.braking)
-    u_nom_ned_m_s2: np.ndarray  # the nominal ones, clipped to the box
+    u_nom_ned_m_s2: np.ndarray  # the nominal ones, as given
     pos_pred_ned_m: np.ndarray  # the states carried forward by their age
     vel_pred_ned_m_s: np.ndarray
     pair_i: np.ndarray
@@ -183,24 +183,24 @@ def candidate_pairs(pos_ned_m: np.ndarray, range_m: float) -> tuple[np.ndarray, 
 
 
 def row_range_m(vel_ned_m_s: np.ndarray, e_p_m: np.ndarray, e_v_m_s: np.ndarray,
-                spec: SeparationSpec, params: BarrierParams) -> float:
-    """3D distance beyond which a pair's row is implied by the box (so it is not built):
-    ``params.range_m`` or more. With s the largest closing speed (2·max‖v‖ + delay margins),
-    a component at distance d' = d − D_eff with √(2A d') ≥ s + (2√2·a_max + A)/γ has
-    b ≤ −2√2·a_max, below what the box lets nᵀ(u_i − u_j) reach; the larger component of a
-    pair is ≥ its 3D distance / √2."""
+                spec: SeparationSpec, params: BarrierParams, reach_m_s2: float) -> float:
+    """3D distance beyond which a pair's row holds for any accelerations within ``reach``
+    per axis (so it is not built): ``params.range_m`` or more. With s the largest closing
+    speed (2·max‖v‖ + delay margins), a component at distance d' = d − D_eff with
+    √(2A d') ≥ s + (2√2·reach + A)/γ has b ≤ −2√2·reach, below what nᵀ(u_i − u_j) can
+    reach; the larger component of a pair is ≥ its 3D distance / √2."""
     a = params.a_brake_m_s2
     s = 2.0 * float(np.max(np.linalg.norm(vel_ned_m_s, axis=1), initial=0.0)) + 2.0 * float(
         np.max(e_v_m_s, initial=0.0))
     depth = max(spec.horizontal_m, spec.vertical_m) + params.margin_m + 2.0 * float(
         np.max(e_p_m, initial=0.0))
-    root = s + (2.0 * math.sqrt(2.0) * params.a_max_m_s2 + a) / params.gamma_1_s
+    root = s + (2.0 * math.sqrt(2.0) * reach_m_s2 + a) / params.gamma_1_s
     return max(params.range_m, math.sqrt(2.0) * (depth + root * root / (2.0 * a)))
 
 
-def _implied_by_box(rows: PairRows, a_max_m_s2: float) -> np.ndarray:
-    """(K,) rows every acceleration in the box satisfies: b ≤ −2·a_max·‖n‖₁."""
-    return rows.bound_m_s2 <= -2.0 * a_max_m_s2 * np.sum(np.abs(rows.normal), axis=1)
+def _implied_by_box(rows: PairRows, reach_m_s2: float) -> np.ndarray:
+    """(K,) rows any accelerations within ``reach`` per axis satisfy: b ≤ −2·reach·‖n‖₁."""
+    return rows.bound_m_s2 <= -2.0 * reach_m_s2 * np.sum(np.abs(rows.normal), axis=1)
 
 
 @dataclass(frozen=True)
@@ -256,15 +256,19 @@ def filter_accelerations(pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
                          u_nom_ned_m_s2: np.ndarray, spec: SeparationSpec,
                          params: BarrierParams, age_s: np.ndarray | float = 0.0,
                          u_carry_ned_m_s2: np.ndarray | None = None,
-                         brake_period_s: float = 0.05) -> BarrierResult:
+                         period_s: float = 0.05) -> BarrierResult:
     """Filter the nominal accelerations (N, 3) of N vehicles measured ``age_s`` ago (scalar or
-    (N,), s), carried forward under ``u_carry`` (default: the nominal ones). One OSQP solve;
-    ``brake_period_s`` shapes the braking answer of a failed solve."""
+    (N,), s), carried forward under ``u_carry`` (default: the nominal ones). Nominal
+    accelerations that keep every row are returned as they are (even beyond the box); else one
+    OSQP solve, whose answer is in the box. ``period_s``: how long the answer is held (it
+    shapes the braking answer of a failed solve)."""
     p = _checked("pos_ned_m", pos_ned_m, None)
     n = len(p)
     v = _checked("vel_ned_m_s", vel_ned_m_s, n)
     box = params.a_max_m_s2
-    u_nom = np.clip(_checked("u_nom_ned_m_s2", u_nom_ned_m_s2, n), -box, box)
+    # Not clipped: a nominal beyond the box that keeps every row is passed as it is (the rows
+    # are the safety condition; the box is what the filter itself may command).
+    u_nom = _checked("u_nom_ned_m_s2", u_nom_ned_m_s2, n)
     u_carry = u_nom if u_carry_ned_m_s2 is None else _checked("u_carry_ned_m_s2",
                                                                u_carry_ned_m_s2, n)
     age = np.broadcast_to(np.asarray(age_s, float), (n,))
@@ -274,15 +278,19 @@ def filter_accelerations(pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
     v = v + u_carry * age[:, None]
     e_p = 0.5 * params.accel_error_m_s2 * age**2
     e_v = params.accel_error_m_s2 * age
-    i, j = candidate_pairs(p, row_range_m(v, e_p, e_v, spec, params))
+    # Rows every acceleration within `reach` (per axis) satisfies are not built: `reach`
+    # covers the box (what the QP commands) and every nominal (what the others keep).
+    reach = max(box, float(np.max(np.abs(u_nom), initial=0.0)))
+    i, j = candidate_pairs(p, row_range_m(v, e_p, e_v, spec, params, reach))
     rows = pair_rows(p[i] - p[j], v[i] - v[j], e_p[i] + e_p[j], e_v[i] + e_v[j], spec, params)
-    needed = ~_implied_by_box(rows, params.a_max_m_s2)
+    needed = ~_implied_by_box(rows, reach)
     i, j = i[needed], j[needed]
     rows = PairRows(rows.mode[needed], rows.normal[needed], rows.bound_m_s2[needed],
                     rows.h_m_s[needed])
     ratio = spec.ratio(p[i], p[j])
 
-    def result(status: FilterStatus, u: np.ndarray, ok: np.ndarray, iters: int = 0):
+    def result(status: FilterStatus, u: np.ndarray, ok: np.ndarray, iters: int = 0
+               ) -> BarrierResult:
         return BarrierResult(status, u, u_nom, p, v, i, j, rows.mode, rows.normal,
                              rows.bound_m_s2, rows.h_m_s, ratio, ok, iters)
 
@@ -294,7 +302,7 @@ def filter_accelerations(pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
     if status.braking:
         u = u_nom.copy()
         involved = np.union1d(i, j)
-        u[involved] = braking_acceleration(v[involved], box, brake_period_s)
+        u[involved] = braking_acceleration(v[involved], box, period_s)
         return result(status, u, nominal_ok, iters)
     res = result(status, u_sub, nominal_ok, iters)
     if status is FilterStatus.FILTERED and np.min(res.row_margin()) < -_ROW_TOL_M_S2:

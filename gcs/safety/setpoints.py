@@ -10,7 +10,8 @@ and holds each setpoint until the next one arrives (one stream period τ later).
 
 **Nominal acceleration** (:func:`nominal_acceleration`): that law without its integrator
 (the I term is slow and bounded; the D term acts on measured acceleration), evaluated at the
-vehicle's measured state, clipped to the filter's box.
+vehicle's measured state, clipped to the autopilot's own acceleration limit (not the filter's
+box: the state is carried forward under it, and a vehicle left alone does fly it).
 
 **Setpoint of a filtered acceleration u** (:func:`setpoint_from_acceleration`): the state the
 vehicle will have ``lead_s`` after now if it flies u, p + v·L + ½u·L², v + u·L, with a_ff = u.
@@ -47,6 +48,7 @@ class TrackingModel:
     pos_p_z_1_s: float = 3.0
     vel_p_xy_1_s: float = 5.0
     vel_p_z_1_s: float = 8.0
+    a_max_m_s2: float = 8.0  # what the autopilot may command itself per axis (g·tan 45° · 0.8)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -61,12 +63,13 @@ class TrackingModel:
 
 
 def nominal_acceleration(setpoint: Setpoint, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
-                         model: TrackingModel, a_max_m_s2: float) -> np.ndarray:
-    """(3,) the acceleration the autopilot commands itself for ``setpoint`` at this state."""
+                         model: TrackingModel) -> np.ndarray:
+    """(3,) the acceleration the autopilot commands itself for ``setpoint`` at this state,
+    clipped to the autopilot's own limit (``model.a_max_m_s2``), not the filter's box."""
     kp, kv = model.gains()
     vel_sp = setpoint.vel_ned_m_s + kp * (setpoint.pos_ned_m - pos_ned_m)
     acc = setpoint.acc_ned_m_s2 + kv * (vel_sp - vel_ned_m_s)
-    return np.clip(acc, -a_max_m_s2, a_max_m_s2)
+    return np.clip(acc, -model.a_max_m_s2, model.a_max_m_s2)
 
 
 def setpoint_from_acceleration(t_s: float, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,

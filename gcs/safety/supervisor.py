@@ -189,11 +189,10 @@ class SafetySupervisor:
         b = p.barrier
         age_a = np.array(age)
         u_nom = np.array([nominal_acceleration(self._commanded[s], pos_a[k], vel_a[k],
-                                               p.tracking, b.a_max_m_s2)
-                          for k, s in enumerate(ids)])
+                                               p.tracking) for k, s in enumerate(ids)])
         u_carry = np.array([self._u_sent.get(s, u_nom[k]) for k, s in enumerate(ids)])
         res = filter_accelerations(pos_a, vel_a, u_nom, self.spec, b, age_a, u_carry,
-                                   brake_period_s=self.link.stream.period_s)
+                                   period_s=1.0 / p.rate_hz)
         self.last_result = res
         self.stats.observe(now_s, res, self.spec.pairwise_min_ratio(res.pos_pred_ned_m)[0])
         u = res.u_ned_m_s2

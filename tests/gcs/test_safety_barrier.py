@@ -109,10 +109,12 @@ def clarabel_solve(u_nom, rows, a_max):
 
 
 # ------------------------------------------------------------------ strategies
-def fleets(n_min=2, n_max=6, spread=5.0, speed=3.0):
+def fleets(n_min=2, n_max=6, spread=5.0, speed=3.0, acc_max=8.0):
+    """Positions, velocities, nominal accelerations (by default beyond the 3 m/s² box too:
+    an autopilot left alone may command that)."""
     coord = st.floats(-spread, spread, allow_nan=False)
     vel = st.floats(-speed, speed, allow_nan=False)
-    acc = st.floats(-4.0, 4.0, allow_nan=False)  # beyond the box too: clipped by the filter
+    acc = st.floats(-acc_max, acc_max, allow_nan=False)
     return st.integers(n_min, n_max).flatmap(lambda n: st.tuples(
         st.lists(st.tuples(coord, coord, coord), min_size=n, max_size=n),
         st.lists(st.tuples(vel, vel, vel), min_size=n, max_size=n),
@@ -137,12 +139,15 @@ def distinct(pos):
 # ------------------------------------------------------------------ (a) property: safe + minimal
 @settings(max_examples=300, deadline=None)
 @given(fleets())
-def test_filtered_accelerations_satisfy_every_barrier_and_stay_in_the_box(f):
+def test_filtered_accelerations_satisfy_every_barrier_and_a_changed_answer_is_in_the_box(f):
     pos, vel, u_nom = arrays(f)
     assume(distinct(pos))
     res = filter_accelerations(pos, vel, u_nom, SPEC, PARAMS)
     u = res.u_ned_m_s2
-    assert np.all(np.abs(u) <= A_MAX + 1e-9)
+    if res.status is FilterStatus.CLEAR:
+        assert np.array_equal(u, u_nom)
+    else:  # the QP's vehicles get answers in the box
+        assert np.all(np.abs(u[res.changed]) <= A_MAX + 1e-9)
     if res.status.braking:
         assert res.status is FilterStatus.INFEASIBLE
         return
@@ -155,9 +160,8 @@ def test_filtered_accelerations_satisfy_every_barrier_and_stay_in_the_box(f):
             assert hdot + PARAMS.gamma_1_s * h >= -1e-4 * (1 + abs(hdot)), (i, j, h, hdot)
         else:  # h < 0: the pair brakes apart at A (or more)
             assert nrm @ du >= PARAMS.a_brake_m_s2 - 1e-5, (i, j, h)
-    # minimal intervention: vehicles in no row keep their (clipped) nominal acceleration
-    clipped = np.clip(u_nom, -A_MAX, A_MAX)
-    assert np.array_equal(u[~res.involved], clipped[~res.involved])
+    # minimal intervention: vehicles in no row keep their nominal acceleration
+    assert np.array_equal(u[~res.involved], u_nom[~res.involved])
 
 
 @settings(max_examples=200, deadline=None)
@@ -189,16 +193,16 @@ def test_separating_pair_is_left_alone_and_closing_pair_is_braked():
 
 # ------------------------------------------------------------------ (b) oracle: same QP, Clarabel
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
-@given(fleets(spread=3.0))
+@given(fleets(spread=3.0, acc_max=A_MAX))
 def test_osqp_answer_equals_an_interior_point_solve_of_the_qp_written_from_the_math(f):
     pos, vel, u_nom = arrays(f)
     assume(distinct(pos))
     res = filter_accelerations(pos, vel, u_nom, SPEC, PARAMS)
     rows = oracle_rows(pos, vel)
-    status, u_ref = clarabel_solve(np.clip(u_nom, -A_MAX, A_MAX), rows, A_MAX)
+    status, u_ref = clarabel_solve(u_nom, rows, A_MAX)
     if res.status is FilterStatus.INFEASIBLE:  # the module solves its rows 1e-5 m/s² tighter
         tight = [(i, j, nrm, b + 1e-5, *rest) for i, j, nrm, b, *rest in rows]
-        assert clarabel_solve(np.clip(u_nom, -A_MAX, A_MAX), tight, A_MAX)[0] in (
+        assert clarabel_solve(u_nom, tight, A_MAX)[0] in (
             "PrimalInfeasible", "AlmostPrimalInfeasible")
         return
     assume(status == "Solved")
