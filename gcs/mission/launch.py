@@ -49,6 +49,7 @@ class FlightOptions:
     planner: str | None = None
     workers: int = 2
     faults: tuple[Fault, ...] = ()  # gcs fly --faults FILE (gcs.mission.faults)
+    safety: bool = True  # the safety supervisor on the setpoints (--no-safety: off, for A/B)
 
 
 def check_options(scenario: Scenario, options: FlightOptions) -> None:

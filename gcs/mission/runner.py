@@ -52,6 +52,7 @@ from gcs.model.vehicle import LandedState
 from gcs.runtime.members import FleetMembers
 from gcs.runtime.operator import InterruptLatch, Operator, Press
 from gcs.runtime.supervisor import SimSupervisor
+from gcs.safety.supervisor import SafetySupervisor
 from gcs.workers.planned_mission import PlannedMission, make_mission
 
 log = logging.getLogger("gcs.fly")
@@ -93,6 +94,7 @@ class Flight:
         self._tasks: set[asyncio.Task] = set()
         self._t0 = time.monotonic()
         self._faults: FaultRunner | None = None
+        self.safety: SafetySupervisor | None = None
 
     # ------------------------------------------------------------ the whole run
     async def run(self) -> dict:
@@ -143,6 +145,8 @@ class Flight:
             if self._faults is not None:
                 await self._faults.stop()
                 self.summary["faults"] = self._faults.applied
+            if self.safety is not None:
+                self.safety.close()
             for task in list(self._tasks):
                 task.cancel()
             await asyncio.gather(*self._tasks, return_exceptions=True)
@@ -189,6 +193,20 @@ class Flight:
         self._faults = FaultRunner(self.options.faults, self.clock, targets)
         self._faults.start(self.clock.now_s())
 
+    def _start_safety(self, link: GroundLink, sysids: list[int]) -> None:
+        """The safety supervisor (gcs.safety, docs/safety.md) on every streamed setpoint, from
+        the takeoff to the end; a lost vehicle leaves it (it is the planners' keep-out)."""
+        self.safety = SafetySupervisor(link, sysids, self.scenario.separation)
+        self.safety.on_hold_all(lambda event: log.warning(
+            "safety: hold-all at t=%.1f s (%s): %s", event.t_s, event.reason,
+            list(event.sysids)))
+        self.members.on_lost(self._safety_forget)
+        self.safety.start()
+
+    def _safety_forget(self, lost) -> None:
+        if self.safety is not None and lost.sysid in self.safety.sysids:
+            self.safety.sysids.remove(lost.sysid)
+
     # ------------------------------------------------------------ the mission
     async def _fly(self, link: GroundLink, sysids: list[int]) -> None:
         sc = self.scenario
@@ -197,6 +215,8 @@ class Flight:
         self.mission = make_mission(link, sc, sysids, self.operator, self.options.planner,
                                     self.options.workers)
         self.mission.on_phase = lambda _phase: self._write("mission")
+        if self.options.safety:
+            self._start_safety(link, sysids)
         self._flying = True
         task = asyncio.ensure_future(self.mission.run())
         self._step = task
@@ -318,6 +338,8 @@ class Flight:
             self.summary["landed"] = bool(m.result.landed or self.summary.get("landed"))
             if isinstance(m, PlannedMission):
                 self.summary["planned"] = m.report
+        if self.safety is not None:
+            self.summary["safety"] = self.safety.stats.summary()
         self.summary["lost_vehicles"] = {str(s): round(t, 2) for s, t in
                                          self.outcome.lost.items()}
         if self._recoveries:
