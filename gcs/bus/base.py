@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, Self
 
 from gcs.bus import wire
+from gcs.bus.coordination import WorkerCoordination
 from gcs.bus.keys import InvalidKeyError, SwarmKeys, Topic
 from gcs.bus.liveliness import LivelinessHandler, WorkerLiveliness
 from gcs.bus.messages import Message, ident_of, supersedes, time_of
@@ -49,17 +50,21 @@ SampleHandler = Callable[[str, bytes], None]  # (key, payload)
 
 _KIND = {Topic.VEHICLE_STATE: Kind.VEHICLE_STATE, Topic.TRAJECTORY: Kind.TRAJECTORY,
          Topic.REFERENCE: Kind.TRAJECTORY, Topic.STATE_BATCH: Kind.STATE_BATCH,
-         Topic.OBSTACLE_STATE: Kind.OBSTACLE_STATE, Topic.MISSION_CLOCK: Kind.MISSION_CLOCK}
+         Topic.OBSTACLE_STATE: Kind.OBSTACLE_STATE, Topic.MISSION_CLOCK: Kind.MISSION_CLOCK,
+         Topic.WORKER_TICK: Kind.WORKER_TICK, Topic.ASSIGNMENT: Kind.ASSIGNMENT}
 _SUBSCRIBE_CALL = {Topic.VEHICLE_STATE: "subscribe_states",
                    Topic.TRAJECTORY: "subscribe_trajectories",
                    Topic.REFERENCE: "subscribe_references",
                    Topic.OBSTACLE_STATE: "subscribe_obstacles",
-                   Topic.MISSION_CLOCK: "subscribe_mission_clock"}
+                   Topic.MISSION_CLOCK: "subscribe_mission_clock",
+                   Topic.WORKER_TICK: "subscribe_worker_ticks",
+                   Topic.ASSIGNMENT: "subscribe_assignment"}
 _LOGGED_REJECTS = 20  # log the first rejects in full, then only count them
 
 
-class SwarmBus(WorkerLiveliness):
-    """Publish/subscribe of swarm state for one fleet, plus worker liveliness."""
+class SwarmBus(WorkerLiveliness, WorkerCoordination):
+    """Publish/subscribe of swarm state for one fleet, plus worker liveliness, tick reports
+    and the vehicle → worker assignment."""
 
     def __init__(self, fleet: str) -> None:
         self.keys = SwarmKeys(fleet)
@@ -110,10 +115,12 @@ class SwarmBus(WorkerLiveliness):
         self._publish(self.keys.state_batch(source), wire.encode_states(source, states),
                       Topic.STATE_BATCH)
 
-    def publish_trajectory(self, vehicle_id: int, trajectory: Trajectory) -> None:
-        """Publish the trajectory planned for ``vehicle_id``."""
+    def publish_trajectory(self, vehicle_id: int, trajectory: Trajectory,
+                           worker: str | None = None) -> None:
+        """Publish the trajectory planned for ``vehicle_id`` (by planning worker ``worker``:
+        the bridge takes a vehicle's trajectories only from its assigned worker)."""
         self._publish(self.keys.trajectory(vehicle_id),
-                      wire.encode_trajectory(vehicle_id, trajectory), Topic.TRAJECTORY)
+                      wire.encode_trajectory(vehicle_id, trajectory, worker), Topic.TRAJECTORY)
 
     def publish_reference(self, vehicle_id: int, reference: Trajectory) -> None:
         """Publish the global reference the local planner of ``vehicle_id`` should track.

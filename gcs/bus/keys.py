@@ -8,10 +8,12 @@ Layout (``<fleet>`` and names are single key chunks: letters, digits, ``_`` and 
     swarm/<fleet>/vehicles/<source>/states   StateBatch: many vehicles' states from <source>
     swarm/<fleet>/obstacle/<name>/state      ObstacleState of moving obstacle <name>
     swarm/<fleet>/worker/<name>/alive        liveliness token of planning worker <name>
+    swarm/<fleet>/worker/<name>/tick         WorkerTick: worker <name>'s report per tick
     swarm/<fleet>/mission/clock              MissionClock: plan time = shared time - offset
+    swarm/<fleet>/mission/assignment         Assignment: which worker plans which vehicle
 
-Most keys name a vehicle, obstacle, source or worker; the mission clock is one per fleet (four
-chunks, no name).
+Most keys name a vehicle, obstacle, source or worker; the mission clock and the assignment are
+one per fleet (four chunks, no name).
 
 Subscriptions use ``*`` (exactly one chunk) in place of an id or name. :func:`matches`
 implements that subset of Zenoh's key-expression matching for the in-memory bus.
@@ -42,7 +44,9 @@ class Topic(Enum):
     STATE_BATCH = "state_batch"
     OBSTACLE_STATE = "obstacle_state"
     WORKER_ALIVE = "worker_alive"
+    WORKER_TICK = "worker_tick"
     MISSION_CLOCK = "mission_clock"
+    ASSIGNMENT = "assignment"
 
 
 # (collection chunk, leaf chunk) of each topic
@@ -53,10 +57,12 @@ _LAYOUT: dict[Topic, tuple[str, str]] = {
     Topic.STATE_BATCH: ("vehicles", "states"),
     Topic.OBSTACLE_STATE: ("obstacle", "state"),
     Topic.WORKER_ALIVE: ("worker", "alive"),
+    Topic.WORKER_TICK: ("worker", "tick"),
 }
 _BY_LAYOUT = {v: k for k, v in _LAYOUT.items()}
 # topics with one key per fleet: (collection chunk, leaf chunk), no ident between them
-_FLEET_WIDE: dict[Topic, tuple[str, str]] = {Topic.MISSION_CLOCK: ("mission", "clock")}
+_FLEET_WIDE: dict[Topic, tuple[str, str]] = {Topic.MISSION_CLOCK: ("mission", "clock"),
+                                             Topic.ASSIGNMENT: ("mission", "assignment")}
 _BY_FLEET_WIDE = {v: k for k, v in _FLEET_WIDE.items()}
 
 
@@ -115,15 +121,24 @@ class SwarmKeys:
     def worker_alive(self, name: str) -> str:
         return self._key(Topic.WORKER_ALIVE, check_name("worker name", name))
 
+    def worker_tick(self, name: str) -> str:
+        return self._key(Topic.WORKER_TICK, check_name("worker name", name))
+
     def mission_clock(self) -> str:
-        collection, leaf = _FLEET_WIDE[Topic.MISSION_CLOCK]
+        return self._fleet_wide(Topic.MISSION_CLOCK)
+
+    def assignment(self) -> str:
+        return self._fleet_wide(Topic.ASSIGNMENT)
+
+    def _fleet_wide(self, topic: Topic) -> str:
+        collection, leaf = _FLEET_WIDE[topic]
         return f"{ROOT}/{self.fleet}/{collection}/{leaf}"
 
     def all_of(self, topic: Topic) -> str:
         """The subscription expression for every vehicle/obstacle/worker of ``topic`` (the
         one key of a fleet-wide topic such as the mission clock)."""
-        if topic is Topic.MISSION_CLOCK:
-            return self.mission_clock()
+        if topic in _FLEET_WIDE:
+            return self._fleet_wide(topic)
         return self._key(topic, "*")
 
     def parse(self, key: str) -> ParsedKey:

@@ -10,7 +10,8 @@ kind 1         VehicleState: ``<HBBd3d3dd B`` vehicle_id, flags (bit0 armed, bit
                mode length, then the mode in UTF-8 (≤ 255 bytes). 73 + len(mode) bytes.
 kind 2         Trajectory for one vehicle: ``<HBH`` vehicle_id, flags (bit0 has yaw), n
                samples (1..:data:`MAX_SAMPLES`), then n t_s, n×3 pos, n×3 vel, n×3 acc
-               [, n yaw_rad], row-major float64. 9 + 80·n (+ 8·n) bytes.
+               [, n yaw_rad], row-major float64 [, with flag bit1 the publishing worker's
+               name: length u8, ASCII key chunk]. 9 + 80·n (+ 8·n) (+ 1 + len) bytes.
 kind 3         ObstacleState: ``<BB d3d3ddd`` flags (bit0 cylinder), name length, t_s,
                pos_ned_m, vel_ned_m_s, radius_m, height_m (0 for a sphere), then the name
                in UTF-8. 78 + len(name) bytes.
@@ -18,6 +19,7 @@ kind 4         StateBatch: ``<BH`` source name length, count (1..:data:`MAX_BATC
                source name in UTF-8, then ``count`` kind-1 bodies (without header).
 kind 5         MissionClock: ``<Qd`` epoch (u64), offset_s (shared s; plan time τ =
                shared time − offset_s). 20 bytes.
+kinds 6, 7     WorkerTick, Assignment: :mod:`gcs.bus.wire_workers`.
 =============  ==========================================================================
 
 Reserved flag bits must be zero. :func:`decode` never raises anything but :class:`WireError`
@@ -29,42 +31,47 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Sequence
-from enum import IntEnum
 
 import numpy as np
 
-from gcs.bus.messages import Message, StateBatch, VehicleTrajectory
+from gcs.bus import wire_workers
+from gcs.bus.messages import Assignment, Message, StateBatch, VehicleTrajectory, WorkerTick
+from gcs.bus.wire_fields import (
+    HEADER,
+    MAGIC,
+    MAX_TEXT_BYTES,
+    VERSION,
+    Kind,
+    WireError,
+    check_finite,
+    check_flags,
+    decode_text,
+    decode_worker_name,
+    expect_length,
+    finite,
+    is_plus_zero,
+    text,
+    vec3,
+    vehicle_id,
+    worker_name,
+)
+from gcs.bus.wire_workers import encode_assignment, encode_worker_tick
 from gcs.model.mission_clock import MissionClock
 from gcs.model.obstacle import ObstacleState
 from gcs.model.trajectory import Trajectory
 from gcs.model.vehicle import LandedState, VehicleState
 
-MAGIC = b"SB"
-VERSION = 1
 MAX_SAMPLES = 4096
-MAX_TEXT_BYTES = 255
 MAX_BATCH = 1024
 
-
-class Kind(IntEnum):
-    VEHICLE_STATE = 1
-    TRAJECTORY = 2
-    OBSTACLE_STATE = 3
-    STATE_BATCH = 4
-    MISSION_CLOCK = 5
+__all__ = ["MAGIC", "MAX_BATCH", "MAX_SAMPLES", "MAX_TEXT_BYTES", "VERSION", "Assignment",
+           "Kind", "Message", "StateBatch", "VehicleTrajectory", "WireError", "WorkerTick",
+           "decode", "encode", "encode_assignment", "encode_mission_clock", "encode_obstacle",
+           "encode_state", "encode_states", "encode_trajectory", "encode_worker_tick",
+           "peek_kind"]
 
 
-class WireError(ValueError):
-    """Bytes that are not a valid message, or a value that cannot be encoded."""
-
-
-__all__ = ["MAGIC", "MAX_BATCH", "MAX_SAMPLES", "MAX_TEXT_BYTES", "VERSION", "Kind", "Message",
-           "StateBatch", "VehicleTrajectory", "WireError", "decode", "encode",
-           "encode_mission_clock", "encode_obstacle", "encode_state", "encode_states",
-           "encode_trajectory", "peek_kind"]
-
-
-_HEADER = struct.Struct("<2sBB")
+_HEADER = HEADER
 _STATE = struct.Struct("<HBBd3d3ddB")
 _TRAJ = struct.Struct("<HBH")
 _OBST = struct.Struct("<BBd3d3dd d")
@@ -79,42 +86,11 @@ _LANDED_OF_CODE = {v: k for k, v in _LANDED_CODE.items()}
 _STATE_HEADER = _HEADER.pack(MAGIC, VERSION, Kind.VEHICLE_STATE)
 
 _ARMED, _YAW_KNOWN = 0x01, 0x02
-_HAS_YAW = 0x01
+_HAS_YAW, _HAS_WORKER = 0x01, 0x02
 _CYLINDER = 0x01
 
 
 # ----------------------------------------------------------------------------------- encode
-def _vec3(what: str, field: str, value: object) -> list[float]:
-    a = np.asarray(value, dtype=float)
-    if a.shape != (3,):
-        raise WireError(f"{what}: {field} must have shape (3,), got {a.shape}")
-    xyz = a.tolist()
-    if not all(map(math.isfinite, xyz)):
-        raise WireError(f"{what}: {field} has a non-finite value {xyz}")
-    return xyz
-
-
-def _finite(what: str, field: str, value: float) -> float:
-    v = float(value)
-    if not math.isfinite(v):
-        raise WireError(f"{what}: {field} is not finite ({v})")
-    return v
-
-
-def _text(what: str, field: str, text: str) -> bytes:
-    raw = text.encode("utf-8")
-    if len(raw) > MAX_TEXT_BYTES:
-        raise WireError(f"{what}: {field} is {len(raw)} bytes of UTF-8, at most "
-                        f"{MAX_TEXT_BYTES} fit")
-    return raw
-
-
-def _vehicle_id(what: str, vehicle_id: int) -> int:
-    if isinstance(vehicle_id, bool) or not isinstance(vehicle_id, int | np.integer) or not (
-            0 <= int(vehicle_id) <= 0xFFFF):
-        raise WireError(f"{what}: vehicle_id {vehicle_id!r} is not an int in 0..65535")
-    return int(vehicle_id)
-
 
 def encode_state(state: VehicleState) -> bytes:
     """Bytes of one :class:`VehicleState`; :class:`WireError` for NaN/inf or bad shapes."""
@@ -123,17 +99,17 @@ def encode_state(state: VehicleState) -> bytes:
 
 def _state_body(state: VehicleState) -> bytes:
     what = f"vehicle state {state.vehicle_id!r}"
-    vid = _vehicle_id(what, state.vehicle_id)
-    pos = _vec3(what, "pos_ned_m", state.pos_ned_m)
-    vel = _vec3(what, "vel_ned_m_s", state.vel_ned_m_s)
-    t = _finite(what, "t_s", state.t_s)
+    vid = vehicle_id(what, state.vehicle_id)
+    pos = vec3(what, "pos_ned_m", state.pos_ned_m)
+    vel = vec3(what, "vel_ned_m_s", state.vel_ned_m_s)
+    t = finite(what, "t_s", state.t_s)
     yaw = float(state.yaw_rad)
     flags = _ARMED if state.armed else 0
     if math.isfinite(yaw):
         flags |= _YAW_KNOWN
     elif not math.isnan(yaw):
         raise WireError(f"{what}: yaw_rad is infinite ({yaw}); NaN means unknown")
-    mode = _text(what, "mode", state.mode)
+    mode = text(what, "mode", state.mode)
     return _STATE.pack(vid, flags, _LANDED_CODE[state.landed], t, *pos, *vel,
                        yaw if flags & _YAW_KNOWN else 0.0, len(mode)) + mode
 
@@ -143,16 +119,17 @@ def encode_states(source: str, states: Sequence[VehicleState]) -> bytes:
     what = f"state batch from {source!r}"
     if not 1 <= len(states) <= MAX_BATCH:
         raise WireError(f"{what}: {len(states)} states, 1..{MAX_BATCH} fit")
-    name = _text(what, "source", source)
+    name = text(what, "source", source)
     bodies = b"".join(_state_body(s) for s in states)
     return _HEADER.pack(MAGIC, VERSION, Kind.STATE_BATCH) + _BATCH.pack(
         len(name), len(states)) + name + bodies
 
 
-def encode_trajectory(vehicle_id: int, trajectory: Trajectory) -> bytes:
-    """Bytes of a trajectory addressed to ``vehicle_id``."""
-    what = f"trajectory for vehicle {vehicle_id!r}"
-    vid = _vehicle_id(what, vehicle_id)
+def encode_trajectory(vid: int, trajectory: Trajectory, worker: str | None = None) -> bytes:
+    """Bytes of a trajectory addressed to vehicle ``vid``, from planning worker ``worker``
+    (None: not from a worker)."""
+    what = f"trajectory for vehicle {vid!r}"
+    vid = vehicle_id(what, vid)
     n = len(trajectory.t_s)
     if n > MAX_SAMPLES:
         raise WireError(f"{what}: {n} samples, at most {MAX_SAMPLES} fit")
@@ -162,22 +139,27 @@ def encode_trajectory(vehicle_id: int, trajectory: Trajectory) -> bytes:
     if trajectory.yaw_rad is not None:
         flags |= _HAS_YAW
         columns.append(trajectory.yaw_rad)
+    tail = b""
+    if worker is not None:
+        flags |= _HAS_WORKER
+        name = worker_name(what, worker)
+        tail = bytes([len(name)]) + name
     floats = np.concatenate([np.asarray(c, dtype=_F64).reshape(-1) for c in columns])
     if not np.all(np.isfinite(floats)):
         raise WireError(f"{what}: non-finite values (use yaw_rad=None to keep the current yaw)")
     return _HEADER.pack(MAGIC, VERSION, Kind.TRAJECTORY) + _TRAJ.pack(vid, flags, n) + \
-        floats.tobytes()
+        floats.tobytes() + tail
 
 
 def encode_obstacle(obstacle: ObstacleState) -> bytes:
     """Bytes of one :class:`ObstacleState`."""
     what = f"obstacle state {obstacle.name!r}"
-    pos = _vec3(what, "pos_ned_m", obstacle.pos_ned_m)
-    vel = _vec3(what, "vel_ned_m_s", obstacle.vel_ned_m_s)
-    t = _finite(what, "t_s", obstacle.t_s)
-    radius = _finite(what, "radius_m", obstacle.radius_m)
-    height = 0.0 if obstacle.height_m is None else _finite(what, "height_m", obstacle.height_m)
-    name = _text(what, "name", obstacle.name)
+    pos = vec3(what, "pos_ned_m", obstacle.pos_ned_m)
+    vel = vec3(what, "vel_ned_m_s", obstacle.vel_ned_m_s)
+    t = finite(what, "t_s", obstacle.t_s)
+    radius = finite(what, "radius_m", obstacle.radius_m)
+    height = 0.0 if obstacle.height_m is None else finite(what, "height_m", obstacle.height_m)
+    name = text(what, "name", obstacle.name)
     flags = 0 if obstacle.height_m is None else _CYLINDER
     head = _HEADER.pack(MAGIC, VERSION, Kind.OBSTACLE_STATE)
     return head + _OBST.pack(flags, len(name), t, *pos, *vel, radius, height) + name
@@ -185,7 +167,7 @@ def encode_obstacle(obstacle: ObstacleState) -> bytes:
 
 def encode_mission_clock(clock: MissionClock) -> bytes:
     """Bytes of a :class:`MissionClock`."""
-    offset = _finite(f"mission clock epoch {clock.epoch!r}", "offset_s", clock.offset_s)
+    offset = finite(f"mission clock epoch {clock.epoch!r}", "offset_s", clock.offset_s)
     return _HEADER.pack(MAGIC, VERSION, Kind.MISSION_CLOCK) + _CLOCK.pack(clock.epoch, offset)
 
 
@@ -194,46 +176,25 @@ def encode(message: Message) -> bytes:
     if isinstance(message, VehicleState):
         return encode_state(message)
     if isinstance(message, VehicleTrajectory):
-        return encode_trajectory(message.vehicle_id, message.trajectory)
+        return encode_trajectory(message.vehicle_id, message.trajectory, message.worker)
     if isinstance(message, ObstacleState):
         return encode_obstacle(message)
     if isinstance(message, StateBatch):
         return encode_states(message.source, message.states)
     if isinstance(message, MissionClock):
         return encode_mission_clock(message)
+    if isinstance(message, WorkerTick):
+        return encode_worker_tick(message)
+    if isinstance(message, Assignment):
+        return encode_assignment(message)
     raise WireError(f"cannot encode a {type(message).__name__}")
 
 
 # ----------------------------------------------------------------------------------- decode
-def _check_flags(what: str, flags: int, allowed: int) -> None:
-    if flags & ~allowed:
-        raise WireError(f"{what}: reserved flag bits set (flags=0x{flags:02x})")
-
-
-def _check_finite(what: str, field: str, values: tuple[float, ...]) -> None:
-    if not all(map(math.isfinite, values)):
-        raise WireError(f"{what}: {field} has a non-finite value")
-
-
-def _is_plus_zero(value: float) -> bool:
-    return value == 0.0 and math.copysign(1.0, value) > 0
-
-
-def _decode_text(what: str, field: str, raw: bytes) -> str:
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise WireError(f"{what}: {field} is not UTF-8 ({exc.reason})") from None
-
-
-def _expect_length(what: str, payload: bytes, length: int) -> None:
-    if len(payload) != length:
-        raise WireError(f"{what}: {len(payload)} bytes, expected {length}")
-
 
 def _decode_state(payload: bytes) -> VehicleState:
     state, end = _decode_state_at(payload, _HEADER.size)
-    _expect_length(f"vehicle state {state.vehicle_id}", payload, end)
+    expect_length(f"vehicle state {state.vehicle_id}", payload, end)
     return state
 
 
@@ -249,13 +210,13 @@ def _decode_state_at(payload: bytes, offset: int) -> tuple[VehicleState, int]:
     what = f"vehicle state {vid}"
     if len(payload) < base + mode_len:
         raise WireError(f"{what}: mode of {mode_len} bytes runs past the end")
-    _check_flags(what, flags, _ARMED | _YAW_KNOWN)
+    check_flags(what, flags, _ARMED | _YAW_KNOWN)
     if landed not in _LANDED_OF_CODE:
         raise WireError(f"{what}: landed code {landed} is not one of {sorted(_LANDED_OF_CODE)}")
-    _check_finite(what, "t_s/pos_ned_m/vel_ned_m_s/yaw_rad", (t, *pos, *vel, yaw))
-    if not flags & _YAW_KNOWN and not _is_plus_zero(yaw):
+    check_finite(what, "t_s/pos_ned_m/vel_ned_m_s/yaw_rad", (t, *pos, *vel, yaw))
+    if not flags & _YAW_KNOWN and not is_plus_zero(yaw):
         raise WireError(f"{what}: yaw_rad {yaw} is carried while flagged unknown (must be 0)")
-    mode = _decode_text(what, "mode", payload[base:base + mode_len])
+    mode = decode_text(what, "mode", payload[base:base + mode_len])
     state = VehicleState(vid, t, np.array(pos), np.array(vel),
                          yaw if flags & _YAW_KNOWN else float("nan"),
                          armed=bool(flags & _ARMED), mode=mode, landed=_LANDED_OF_CODE[landed])
@@ -272,12 +233,12 @@ def _decode_batch(payload: bytes) -> StateBatch:
         raise WireError(f"{what}: state count {count} is not in 1..{MAX_BATCH}")
     if len(payload) < base + name_len:
         raise WireError(f"{what}: source name runs past the end")
-    source = _decode_text(what, "source", payload[base:base + name_len])
+    source = decode_text(what, "source", payload[base:base + name_len])
     offset, states = base + name_len, []
     for _ in range(count):
         state, offset = _decode_state_at(payload, offset)
         states.append(state)
-    _expect_length(f"state batch from {source!r}", payload, offset)
+    expect_length(f"state batch from {source!r}", payload, offset)
     return StateBatch(source, tuple(states))
 
 
@@ -288,11 +249,19 @@ def _decode_trajectory(payload: bytes) -> VehicleTrajectory:
         raise WireError(f"{what}: {len(payload)} bytes, at least {base} needed")
     vid, flags, n = _TRAJ.unpack_from(payload, _HEADER.size)
     what = f"trajectory for vehicle {vid}"
-    _check_flags(what, flags, _HAS_YAW)
+    check_flags(what, flags, _HAS_YAW | _HAS_WORKER)
     if not 1 <= n <= MAX_SAMPLES:
         raise WireError(f"{what}: sample count {n} is not in 1..{MAX_SAMPLES}")
     columns = 11 if flags & _HAS_YAW else 10
-    _expect_length(what, payload, base + 8 * columns * n)
+    end = base + 8 * columns * n
+    worker = None
+    if flags & _HAS_WORKER:
+        if len(payload) <= end:
+            raise WireError(f"{what}: {len(payload)} bytes, the worker name runs past the end")
+        expect_length(what, payload, end + 1 + payload[end])
+        worker = decode_worker_name(what, payload[end + 1:])
+    else:
+        expect_length(what, payload, end)
     floats = np.frombuffer(payload, dtype=_F64, count=columns * n, offset=base)
     if not np.all(np.isfinite(floats)):
         raise WireError(f"{what}: samples have a non-finite value")
@@ -303,7 +272,7 @@ def _decode_trajectory(payload: bytes) -> VehicleTrajectory:
         trajectory = Trajectory(t, pos, vel, acc, yaw)
     except ValueError as exc:
         raise WireError(f"{what}: {exc}") from None
-    return VehicleTrajectory(vid, trajectory)
+    return VehicleTrajectory(vid, trajectory, worker)
 
 
 def _decode_obstacle(payload: bytes) -> ObstacleState:
@@ -312,16 +281,16 @@ def _decode_obstacle(payload: bytes) -> ObstacleState:
     if len(payload) < base:
         raise WireError(f"{what}: {len(payload)} bytes, at least {base} needed")
     flags, name_len, t, *rest = _OBST.unpack_from(payload, _HEADER.size)
-    _expect_length(what, payload, base + name_len)
-    name = _decode_text(what, "name", payload[base:])
+    expect_length(what, payload, base + name_len)
+    name = decode_text(what, "name", payload[base:])
     what = f"obstacle state {name!r}"
-    _check_flags(what, flags, _CYLINDER)
+    check_flags(what, flags, _CYLINDER)
     pos, vel, radius, height = rest[0:3], rest[3:6], rest[6], rest[7]
-    _check_finite(what, "t_s/pos_ned_m/vel_ned_m_s/radius_m/height_m", (t, *rest))
+    check_finite(what, "t_s/pos_ned_m/vel_ned_m_s/radius_m/height_m", (t, *rest))
     cylinder = bool(flags & _CYLINDER)
     if cylinder and not height > 0:
         raise WireError(f"{what}: cylinder height_m {height} must be > 0")
-    if not cylinder and not _is_plus_zero(height):
+    if not cylinder and not is_plus_zero(height):
         raise WireError(f"{what}: sphere carries height_m {height}, expected 0")
     try:
         return ObstacleState(name, t, np.array(pos), np.array(vel), radius,
@@ -331,7 +300,7 @@ def _decode_obstacle(payload: bytes) -> ObstacleState:
 
 
 def _decode_mission_clock(payload: bytes) -> MissionClock:
-    _expect_length("mission clock", payload, _HEADER.size + _CLOCK.size)
+    expect_length("mission clock", payload, _HEADER.size + _CLOCK.size)
     epoch, offset = _CLOCK.unpack_from(payload, _HEADER.size)
     try:
         return MissionClock(offset, epoch)
@@ -341,7 +310,9 @@ def _decode_mission_clock(payload: bytes) -> MissionClock:
 
 _DECODERS = {Kind.VEHICLE_STATE: _decode_state, Kind.TRAJECTORY: _decode_trajectory,
              Kind.OBSTACLE_STATE: _decode_obstacle, Kind.STATE_BATCH: _decode_batch,
-             Kind.MISSION_CLOCK: _decode_mission_clock}
+             Kind.MISSION_CLOCK: _decode_mission_clock,
+             Kind.WORKER_TICK: wire_workers.decode_worker_tick,
+             Kind.ASSIGNMENT: wire_workers.decode_assignment}
 
 
 _KIND_OF_CODE = {k.value: k for k in Kind}

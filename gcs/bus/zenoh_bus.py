@@ -14,9 +14,10 @@ session can open its own but then hangs in ``close``. Start workers with
 a bus in another process than the one that opened it.
 
 Quality of service: states and obstacle states are ``DATA`` priority, trajectories,
-references and the mission clock ``INTERACTIVE_HIGH`` so that they overtake a flood of
-states; all use reliable transport with congestion control ``DROP`` (when a link cannot keep
-up, the newest value replaces the old one rather than blocking the planner).
+references, the mission clock, worker tick reports and the assignment ``INTERACTIVE_HIGH``
+so that they overtake a flood of states; all use reliable transport with congestion control
+``DROP`` (when a link cannot keep up, the newest value replaces the old one rather than
+blocking the planner).
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ _PUT_OPTIONS = {
     Topic.TRAJECTORY: {"priority": zenoh.Priority.INTERACTIVE_HIGH},
     Topic.REFERENCE: {"priority": zenoh.Priority.INTERACTIVE_HIGH},
     Topic.MISSION_CLOCK: {"priority": zenoh.Priority.INTERACTIVE_HIGH},
+    Topic.WORKER_TICK: {"priority": zenoh.Priority.INTERACTIVE_HIGH},
+    Topic.ASSIGNMENT: {"priority": zenoh.Priority.INTERACTIVE_HIGH},
 }
 
 
