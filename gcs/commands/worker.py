@@ -14,6 +14,11 @@ obstacles) but no clock of its own: it plans at the time stamps of the states. P
 clock, is subscribed and declared alive, ``{"event": "stopped", ...}`` with its statistics on
 SIGTERM/SIGINT. With ``--stdin-lifeline`` (how ``gcs fly`` starts its workers) it also stops
 when its stdin closes.
+
+With ``--assigned`` (how ``gcs fly`` starts its workers) ``IDS`` are the vehicles it loads, and
+it plans those of them that the newest assignment on ``swarm/<fleet>/mission/assignment``
+gives to ``--name`` — none until one does; a new assignment moves vehicles at its next tick
+(failover, docs/demo.md). After every tick it reports on ``swarm/<fleet>/worker/<name>/tick``.
 """
 
 from __future__ import annotations
@@ -28,17 +33,23 @@ from pathlib import Path
 import numpy as np
 
 from gcs.bus import BusConfig, BusMode
+from gcs.bus.keys import InvalidKeyError, check_name
 from gcs.bus.zenoh_bus import ZenohBus
 from gcs.config import load_scenario
 from gcs.errors import UserError
 from gcs.model.mission_clock import MissionClock
 from gcs.model.trajectory import Trajectory
+from gcs.workers.assignment import AssignmentFollower
 from gcs.workers.local_worker import DEFAULT_RATE_HZ, LocalWorker, WorkerStats, run_worker
 from gcs.workers.mission_clock import ClockedPlan, wait_for_clock
 from gcs.workers.plan_file import load_references
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_CLOCK_TIMEOUT_S = 120.0
+# A worker that finds more than this many tick periods between two of its ticks (stopped,
+# starved) plans nothing until it hears the assignment again; the ground's stall threshold
+# (gcs.workers.failover.STALL_PERIODS) is shorter, so it has reassigned by then.
+SELF_STALL_PERIODS = 5
 
 
 def parse_ids(text: str) -> list[int]:
@@ -73,6 +84,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="simulated seconds per wall second of the flight (default 1)")
     p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ,
                    help="planning ticks per shared-clock second (default %(default)s)")
+    p.add_argument("--assigned", action="store_true",
+                   help="plan only the vehicles (of --vehicles) that the assignment on the "
+                        "bus gives to --name (gcs fly starts its workers so)")
+    p.add_argument("--name", default=None,
+                   help="worker name on the bus (default local-FIRST-LAST of --vehicles)")
     p.add_argument("--max-wall-s", type=float, default=24 * 3600.0,
                    help="stop after this many wall seconds (default one day)")
 
@@ -108,7 +124,13 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         raise UserError(f"--vehicles: {unknown} are not sysids of {scenario.path}")
     plan = load_references(args.plan, ids)
-    name = f"local-{ids[0]}-{ids[-1]}"
+    name = args.name if args.name is not None else f"local-{ids[0]}-{ids[-1]}"
+    try:
+        check_name("--name", name)
+    except InvalidKeyError as exc:
+        raise UserError(str(exc)) from None
+    follower = (AssignmentFollower(name, SELF_STALL_PERIODS / args.rate) if args.assigned
+                else None)
     bus = ZenohBus(BusConfig(fleet=scenario.name, mode=BusMode.CLIENT, connect=(args.connect,)))
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
@@ -133,7 +155,8 @@ def run(args: argparse.Namespace) -> int:
                      "offset_s": clock.offset_s, "epoch": clock.epoch}
             stats = run_worker(worker, bus, name, stop, args.rate, args.speedup,
                                args.max_wall_s, on_ready=lambda: print(json.dumps(ready),
-                                                                       flush=True))
+                                                                       flush=True),
+                               follower=follower)
         rejected = bus.stats().rejected
     finally:
         bus.close()
@@ -143,6 +166,7 @@ def run(args: argparse.Namespace) -> int:
     print(json.dumps({"event": "stopped", "name": name, "vehicles": ids, "ticks": stats.ticks,
                       "plans": stats.plans, "fallbacks": stats.fallbacks,
                       "continued": stats.continued, "reinitialised": stats.reinitialised,
+                      "stalls": 0 if follower is None else follower.stalls,
                       "rejected_samples": rejected,
                       "tick_wall_ms_median": round(1e3 * float(np.median(walls)), 3),
                       "tick_wall_ms_p99": round(1e3 * float(np.percentile(walls, 99)), 3)}),

@@ -19,6 +19,11 @@ trajectory every vehicle flies is decided for the whole fleet at once (:class:`F
 
 The MPC tracks the plan to a few centimetres, so a switch is a small step; the largest one is
 recorded (``max_switch_step_m``) with the number of fallbacks and the time on the plan.
+
+Owners: once :meth:`Bridge.set_owners` has given it the vehicle → worker assignment (the
+failover supervisor does, ``gcs.workers.failover``), the bridge takes a vehicle's
+trajectories only from its assigned worker (``VehicleTrajectory.worker``) and drops the others
+(``dropped_not_owner``), so a stalled worker that resumes never fights the one that took over.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -198,6 +204,8 @@ class Bridge:
         self.history: list[GuidedReference] = []  # every one installed (for the report)
         self.record = FlightRecord()
         self.received = 0
+        self.dropped_not_owner = 0  # trajectories from a worker that does not own the vehicle
+        self._owners: Mapping[int, str] | None = None  # None: from any worker
         self._task: asyncio.Task | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._subscription = bus.subscribe_trajectories(self._on_trajectory)
@@ -228,6 +236,11 @@ class Bridge:
         """Stop installing worker trajectories (another phase owns the references now)."""
         self.guided.clear()
 
+    def set_owners(self, owners: Mapping[int, str] | None) -> None:
+        """Take each vehicle's trajectories only from ``owners[vehicle]`` from now on (none
+        for a vehicle absent from it); None takes them from any worker (the default)."""
+        self._owners = None if owners is None else dict(owners)  # replaced in one store
+
     def stats(self) -> dict:
         """The fleet's guidance figures (:class:`FleetStats`): fallbacks to the plan, time on it."""
         return self.fleet.stats.summary()
@@ -237,6 +250,10 @@ class Bridge:
         sysid, traj = message.vehicle_id, message.trajectory
         guided = self.guided.get(sysid)
         if guided is None:
+            return
+        owners = self._owners
+        if owners is not None and message.worker != owners.get(sysid):
+            self.dropped_not_owner += 1
             return
         self.received += 1
         guided.local = traj

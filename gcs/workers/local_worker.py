@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gcs.bus import SwarmBus
+from gcs.bus import SwarmBus, WorkerTick
 from gcs.local_planning.blend import LocalPlanner
 from gcs.local_planning.fleet import plan_many
 from gcs.local_planning.mpc import LocalPlan
@@ -57,6 +57,7 @@ from gcs.model.obstacle import ObstacleState
 from gcs.model.separation import SeparationSpec
 from gcs.model.trajectory import Trajectory
 from gcs.model.vehicle import VehicleState
+from gcs.workers.assignment import AssignmentFollower
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +82,8 @@ class WorkerStats:
 
 
 class LocalWorker:
-    """Local planners for ``vehicle_ids``; feed it messages, call :meth:`tick`."""
+    """Local planners for ``vehicle_ids``; feed it messages, call :meth:`tick`. It plans the
+    vehicles it :attr:`owned` (all of them unless :meth:`assign` says otherwise)."""
 
     def __init__(self, references: dict[int, Trajectory], spec: SeparationSpec,
                  static_obstacles: tuple[Shape, ...] = (), mpc: MpcParams | None = None,
@@ -106,7 +108,22 @@ class LocalWorker:
         self.obstacles: dict[str, ObstacleState] = {}
         self.published: dict[int, Trajectory] = {}  # everyone's newest local trajectory
         self._own_plans: dict[int, Trajectory] = {}  # our vehicles' newest plans (continuity)
+        self.owned: set[int] = set(self.vehicle_ids)  # the vehicles it plans
         self.stats = WorkerStats()
+
+    def assign(self, vehicles: set[int] | tuple[int, ...]) -> None:
+        """Plan only ``vehicles`` (those of them it has references for) from the next tick
+        on. A vehicle taken over continues from the trajectory its previous worker published
+        (plan continuity across the handover, when the measured state is close to it); one
+        given up forgets its own plans, and its trajectories come from the bus again."""
+        new = set(vehicles) & set(self.planners)
+        for v in new - self.owned:
+            previous = self.published.get(v)
+            if previous is not None:
+                self._own_plans[v] = previous
+        for v in self.owned - new:
+            self._own_plans.pop(v, None)
+        self.owned = new
 
     # ------------------------------------------------------------ inputs
     def on_state(self, state: VehicleState) -> None:
@@ -127,7 +144,7 @@ class LocalWorker:
             self.on_state(state)
         self.obstacles.update(obstacles)
         for v, traj in trajectories.items():
-            if v not in self.planners:
+            if v not in self.owned:
                 self.published[v] = traj
 
     # ------------------------------------------------------------ one tick
@@ -152,7 +169,8 @@ class LocalWorker:
         obstacles = [ObstacleObservation(o.pos_ned_m + o.vel_ned_m_s * (t - o.t_s),
                                          o.vel_ned_m_s, o.radius_m, o.height_m)
                      for o in obstacles_now.values() if t - o.t_s <= OBSTACLE_STALE_S]
-        planned = [v for v in self.vehicle_ids if v in fresh and v in self.references
+        planned = [v for v in self.vehicle_ids if v in fresh and v in self.owned
+                   and v in self.references
                    and self.references[v].t_start_s <= t <= self.references[v].t_end_s]
         out: dict[int, LocalPlan] = {}
         if not planned:
@@ -227,24 +245,39 @@ def static_observations(shapes: tuple[Shape, ...]) -> list[ObstacleObservation]:
 def run_worker(worker: LocalWorker, bus: SwarmBus, name: str, stop: threading.Event,
                rate_hz: float = DEFAULT_RATE_HZ, speedup: float = 1.0,
                max_wall_s: float = 24 * 3600.0,
-               on_ready: Callable[[], None] | None = None) -> WorkerStats:
+               on_ready: Callable[[], None] | None = None,
+               follower: AssignmentFollower | None = None) -> WorkerStats:
     """Tick at ``rate_hz`` of shared time (wall period 1 / (rate · speedup)) until ``stop`` is
-    set or ``max_wall_s`` passed, publishing plans; liveliness token ``name`` while running.
-    ``on_ready`` is called once the subscriptions and the token are declared."""
+    set or ``max_wall_s`` passed, publishing plans (signed ``name``) and a tick report after
+    every tick; liveliness token ``name`` while running. With ``follower`` it plans only the
+    vehicles the newest assignment on the bus gives it (none before one arrives). ``on_ready``
+    is called once the subscriptions and the token are declared."""
     bus.subscribe_states()
     bus.subscribe_obstacles()
     bus.subscribe_trajectories()
+    if follower is not None:
+        bus.subscribe_assignment(follower.on_assignment)
     bus.declare_worker(name)
     if on_ready is not None:
         on_ready()
     deadline = time.monotonic() + max_wall_s
     period = 1.0 / (rate_hz * speedup)
-    next_tick = time.monotonic()
+    next_tick = previous = time.monotonic()
+    epoch = 0
     while not stop.is_set() and time.monotonic() < deadline:
         next_tick += period
+        if follower is not None:
+            now = time.monotonic()
+            follower.ticked((now - previous) * speedup)
+            previous = now
+            epoch, mine = follower.owned()
+            if set(mine) != worker.owned:
+                worker.assign(mine)
         worker.update(bus.latest_states(), bus.latest_obstacles(), bus.latest_trajectories())
         for v, plan in worker.tick().items():
-            bus.publish_trajectory(v, plan.trajectory)
+            bus.publish_trajectory(v, plan.trajectory, name)
+        bus.publish_worker_tick(WorkerTick(name, worker.stats.ticks, worker.tick_time(), epoch,
+                                           tuple(sorted(worker.owned))))
         delay = next_tick - time.monotonic()
         if delay < 0:  # late: skip the missed ticks, do not bunch
             next_tick = time.monotonic()
