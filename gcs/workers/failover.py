@@ -76,7 +76,7 @@ class WorkerWatch:
     token: bool = False  # its liveliness token is present
     seen_token: bool = False
     failed: Reason | None = None
-    failed_at_s: float = 0.0
+    healthy_since_s: float | None = None  # failed, but running, token and ticks since
 
 
 @dataclass
@@ -120,6 +120,12 @@ class WorkerSupervisor:
     # ------------------------------------------------------------ lifecycle
     def start(self) -> None:
         """Publish the first assignment, subscribe, and start checking (on the running loop)."""
+        self.start_watching()
+        self._task = asyncio.get_running_loop().create_task(self._run())
+
+    def start_watching(self) -> None:
+        """Publish the first assignment and subscribe; :meth:`check` does the rest (what
+        :meth:`start` runs periodically)."""
         now = self.clock.now_s()
         for name in self.pool.names:
             self._watch[name] = WorkerWatch(name, now, self.pool.worker(name))
@@ -128,7 +134,6 @@ class WorkerSupervisor:
                       self.bus.subscribe_trajectories(self._on_trajectory)]
         self._apply(self.assignment)
         self._checked_s = now
-        self._task = asyncio.get_running_loop().create_task(self._run())
 
     async def stop(self) -> None:
         """Stop checking and wait for restarts under way (their processes stay in the pool,
@@ -194,7 +199,7 @@ class WorkerSupervisor:
                     if reason is Reason.STALLED and not on_time:
                         reason = None
                     if reason is not None:
-                        w.failed, w.failed_at_s = reason, now
+                        w.failed, w.healthy_since_s = reason, None
                         failed.append(w)
                 elif w.failed is not None and self._recovered(w, now):
                     log.info("worker %s recovered (ticking again)", w.name)
@@ -238,13 +243,16 @@ class WorkerSupervisor:
         return Reason.STALLED if now - w.last_tick_s > self.stall_s else None
 
     def _recovered(self, w: WorkerWatch, now: float) -> bool:
-        """A failed worker is back: running, its token present, ticking steadily since after
-        it failed, for READMIT_S."""
-        return (w.failed is Reason.STALLED or w.failed is Reason.LIVELINESS) and \
-            (w.process is None or w.process.proc.poll() is None) and w.token and \
-            w.last_tick_s is not None and now - w.last_tick_s <= self.stall_s and \
-            w.steady_since_s is not None and w.steady_since_s > w.failed_at_s and \
-            now - w.steady_since_s >= READMIT_S
+        """A failed worker is back once it has been healthy — its process running, its token
+        present and its reports no more than stall_s apart — at every check for READMIT_S."""
+        healthy = ((w.process is None or w.process.proc.poll() is None) and w.token
+                   and w.last_tick_s is not None and now - w.last_tick_s <= self.stall_s)
+        if not healthy:
+            w.healthy_since_s = None
+            return False
+        if w.healthy_since_s is None:
+            w.healthy_since_s = now
+        return now - w.healthy_since_s >= READMIT_S
 
     def _candidate(self, w: WorkerWatch, now: float) -> bool:
         """May own vehicles: a member not failed that owns some already (the failure checks

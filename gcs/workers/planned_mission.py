@@ -51,6 +51,7 @@ from gcs.runtime.legs import StraightLinePlanner
 from gcs.runtime.operator import Operator
 from gcs.runtime.waypoints import WaypointMission
 from gcs.workers.bridge import Bridge, Source
+from gcs.workers.failover import WorkerSupervisor  # FAILOVER (h-failover)
 from gcs.workers.mission_clock import MissionClockBeacon
 from gcs.workers.obstacles import ObstaclePublisher
 from gcs.workers.plan_file import save_references, shifted, window
@@ -146,7 +147,11 @@ class PlannedMission:
                          self.scenario.name, plan_path)
                 pool = WorkerPool(self.scenario.path, plan_path,
                                   split_ids(self.sysids, self.n_workers), endpoint,
-                                  self.rate_hz, self.link.clock.speedup)
+                                  self.rate_hz, self.link.clock.speedup,
+                                  assigned=True)  # FAILOVER: workers follow the assignment
+                # FAILOVER (h-failover): watches the workers, moves a dead / stalled one's
+                # vehicles to the others; started once the workers plan (_fly).
+                self._supervisor = WorkerSupervisor(pool, bus, self.link.clock, bridge)
                 starting = asyncio.get_running_loop().run_in_executor(None, pool.start)
                 try:
                     bridge.start()
@@ -154,6 +159,9 @@ class PlannedMission:
                 finally:
                     # Never stop a pool while it is still starting (Ctrl-C in the takeoff).
                     await asyncio.gather(starting, return_exceptions=True)
+                    await self._supervisor.stop()  # FAILOVER: before the pool stops
+                    self.report["failovers"] = pool.failovers  # FAILOVER
+                    self.report["worker_supervisor"] = self._supervisor.summary()  # FAILOVER
                     await obstacles.stop()
                     await beacon.stop()
                     await bridge.stop()
@@ -207,6 +215,7 @@ class PlannedMission:
             except WorkerStartError as exc:
                 log.warning("%s; the bridge falls back to the global plan", exc)
                 self.report["worker_error"] = str(exc)
+            self._supervisor.start()  # FAILOVER: first assignment, then watch the workers
         for leg in plan.legs:
             if leg.kind not in (PhaseKind.FORMATION.value, PhaseKind.WAYPOINTS.value):
                 continue

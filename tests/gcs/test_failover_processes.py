@@ -274,3 +274,61 @@ def test_a_stopped_worker_is_taken_over_and_after_it_continues_no_vehicle_has_tw
     assert len(f.supervisor.assignment.vehicles_of("w1")) == 2
     assert f.supervisor.rebalances
     assert f.supervisor.rebalances[-1]["t_s"] > marks["cont"]
+
+
+def test_worker_pool_start_begin_alive_stop(ground):
+    """WorkerPool (issue 17): start() returns once each worker has loaded, begin() once each
+    plans on the bus clock, alive() follows each process, stop() collects the survivors'
+    statistics and leaves no process behind."""
+    sc, plan, bus, endpoint = ground
+    sysids = list(sc.fleet.sysids)
+    pool = WorkerPool(sc.path, plan, [sysids[:2], sysids[2:]], endpoint, rate_hz=10.0,
+                      assigned=True)
+    assert pool.names == ["w0", "w1"]
+    assert pool.initial_owners() == {1: "w0", 2: "w0", 3: "w1", 4: "w1"}
+    cmd = pool.command(pool.sysids, "w0")
+    assert cmd[cmd.index("--vehicles") + 1] == "1,2,3,4"  # every worker loads the whole plan
+    assert cmd[cmd.index("--name") + 1] == "w0"
+    assert "--assigned" in cmd
+    bus.subscribe_workers()
+    bus.subscribe_worker_ticks()
+    try:
+        pool.start()
+        assert pool.alive() == [True, True]
+        assert bus.alive_workers() == frozenset()  # loaded, not planning: no token yet
+
+        async def begin() -> None:
+            beacon = MissionClockBeacon(bus, period_s=0.2)
+            beacon.start(MissionClock(CLOCK.now_s(), epoch=1))
+            try:
+                await asyncio.to_thread(pool.begin)
+            finally:
+                await beacon.stop()
+
+        asyncio.run(begin())
+        assert bus.wait_for(lambda: bus.alive_workers() == {"w0", "w1"}, 5.0)
+        # Both report their ticks, following the assignment (none published: no vehicles).
+        assert bus.wait_for(lambda: set(bus.latest_worker_ticks()) == {"w0", "w1"}, 5.0)
+        assert all(t.epoch == 0 and t.vehicles == () for t in bus.latest_worker_ticks().values())
+        reported = bus.latest_worker_ticks()["w1"].ticks
+        os.kill(pool.worker("w0").pid, signal.SIGKILL)
+        pool.worker("w0").proc.wait(5.0)
+        assert pool.alive() == [False, True]
+        pids = pool.pids
+        stats = pool.stop()
+        assert stats[0] == {}  # killed: no statistics line
+        assert stats[1]["event"] == "stopped"
+        assert stats[1]["name"] == "w1"
+        assert stats[1]["ticks"] >= reported >= 1
+        assert all(pid_gone(p) for p in pids)
+        assert pool.alive() == [False, False]
+    finally:
+        pool.stop()
+
+
+def test_a_fixed_pool_cannot_restart_a_worker(tmp_path):
+    pool = WorkerPool(tmp_path / "s.toml", tmp_path / "p.npz", [[1, 2]], "tcp/127.0.0.1:9",
+                      rate_hz=10.0)
+    assert pool.names == ["local-1-2"]
+    with pytest.raises(ValueError, match="restart needs assigned=True"):
+        pool.restart("local-1-2")
