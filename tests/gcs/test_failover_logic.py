@@ -191,3 +191,15 @@ def test_a_late_check_judges_no_stall_and_with_no_live_worker_the_assignment_sta
     assert sorted(r["worker"] for r in g.pool.failovers) == ["w0", "w1"]
     assert all(r["taken_over_by"] == {} for r in g.pool.failovers)
     assert g.sup.assignment.epoch == 1  # unchanged: nobody could take the vehicles
+
+
+def test_a_worker_that_joins_and_follows_the_assignment_is_given_a_share():
+    g = Ground()
+    g.run(1.0, ("w0", "w1"))
+    g.ticks["r1"] = 0  # e.g. on another machine: it reports the epoch it follows
+    g.run(READMIT_S - 0.2, ("w0", "w1", "r1"))
+    assert g.sup.assignment.vehicles_of("r1") == ()
+    g.run(0.4, ("w0", "w1", "r1"))
+    loads = sorted(len(g.sup.assignment.vehicles_of(n)) for n in ("w0", "w1", "r1"))
+    assert loads == [1, 1, 2]
+    assert g.pool.failovers == []
