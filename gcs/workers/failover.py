@@ -27,7 +27,8 @@ Each failure is a record in ``pool.failovers`` (shared seconds): ``t_detected_s`
 ``reason``, ``vehicles``, ``taken_over_by`` (worker → vehicles), ``epoch``, ``last_tick_s``
 (its last report), ``detection_latency_s`` (detection − last report), ``resumed_after_s``
 (detection → every moved vehicle has a trajectory from its new owner on the bus) and
-``outage_s`` (last report → resumed); None while not resumed.
+``latency_s`` (last report → resumed: the whole outage; ``gcs bench faults`` reports its
+maximum as ``recover_s``); None while not resumed.
 """
 
 from __future__ import annotations
@@ -292,7 +293,7 @@ class WorkerSupervisor:
         record = {"t_detected_s": round(now, 3), "worker": w.name, "reason": w.failed.value,
                   "vehicles": mine, "taken_over_by": to, "epoch": self.assignment.epoch,
                   "last_tick_s": round(last, 3), "detection_latency_s": round(now - last, 3),
-                  "resumed_after_s": None, "outage_s": None}
+                  "resumed_after_s": None, "latency_s": None}
         log.warning("worker %s %s: vehicles %s to %s (epoch %d)", w.name, w.failed.value,
                     mine, to, self.assignment.epoch)
         self.pool.failovers.append(record)
@@ -308,7 +309,7 @@ class WorkerSupervisor:
             if len(p.arrived_s) == len(p.owners):
                 resumed = max(p.arrived_s.values())
                 p.record["resumed_after_s"] = round(resumed - p.detected_s, 3)
-                p.record["outage_s"] = round(resumed - p.last_tick_s, 3)
+                p.record["latency_s"] = round(resumed - p.last_tick_s, 3)
                 self._pending.remove(p)
 
     def _restart(self, name: str) -> None:

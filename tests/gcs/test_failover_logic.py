@@ -161,7 +161,7 @@ def test_a_worker_silent_past_the_stall_threshold_is_failed_over_and_recorded():
     g.sup.check()
     assert record["resumed_after_s"] == pytest.approx(g.clock.t - record["t_detected_s"])
     assert record["detection_latency_s"] > 0.3
-    assert record["outage_s"] == pytest.approx(
+    assert record["latency_s"] == pytest.approx(
         record["detection_latency_s"] + record["resumed_after_s"], abs=2e-3)
     assert math.isclose(record["last_tick_s"], t_last, abs_tol=0.051)
 
