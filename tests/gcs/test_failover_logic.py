@@ -203,3 +203,17 @@ def test_a_worker_that_joins_and_follows_the_assignment_is_given_a_share():
     loads = sorted(len(g.sup.assignment.vehicles_of(n)) for n in ("w0", "w1", "r1"))
     assert loads == [1, 1, 2]
     assert g.pool.failovers == []
+
+
+def test_a_bad_worker_name_is_one_line(tmp_path, capsys):
+    from gcs.cli import main
+    from gcs.workers.plan_file import save_references
+
+    plan = tmp_path / "plan.npz"
+    save_references(plan, {1: Trajectory.hold(0.0, np.zeros(3), 5.0)})
+    scenario = Path(__file__).parents[2] / "scenarios" / "hello4.toml"
+    assert main(["worker", str(scenario), "--plan", str(plan), "--vehicles", "1",
+                 "--assigned", "--name", "a/b"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "--name 'a/b' must be 1-64 characters" in err
