@@ -39,6 +39,7 @@ import numpy as np
 
 from gcs.bus import SwarmBus, VehicleTrajectory
 from gcs.model.trajectory import Setpoint, Trajectory
+from gcs.workers.plan_file import shifted
 
 if TYPE_CHECKING:
     from gcs.link.link import GroundLink
@@ -92,10 +93,26 @@ class FleetGuidance:
         self._been_local = False
         self._plan_end_s = -math.inf
         self.arrived = False  # set by a member's new trajectory (any thread), read by update
+        self.frozen_at_s: float | None = None  # paused by the governor at this shared time
 
     def join(self, guided: GuidedReference) -> None:
         self.members.append(guided)
         self._plan_end_s = max(self._plan_end_s, guided.global_ref.t_end_s)
+
+    def freeze(self, t_s: float) -> None:
+        """Pause: every member holds the point it is told to be at ``t_s``."""
+        for g in self.members:
+            g.freeze(t_s)
+        self.frozen_at_s = t_s
+
+    def thaw(self, paused_s: float) -> None:
+        """Resume after ``paused_s``: on the (shifted) plan until the workers' trajectories on
+        the new mission clock are fresh for the hold-off."""
+        for g in self.members:
+            g.thaw(paused_s)
+        self._plan_end_s += paused_s
+        self.mode, self._fresh_since_s, self.frozen_at_s = Source.GLOBAL, None, None
+        self.arrived = True
 
     def leave(self, guided: GuidedReference) -> None:
         """``guided`` no longer counts in the fleet's choice (its vehicle was lost)."""
@@ -171,17 +188,45 @@ class GuidedReference:
         self.fleet.arrived = True
 
     def expired(self, t_s: float) -> bool:
+        if self.fleet.frozen_at_s is not None:
+            return False  # paused: holding the point of the pause instant
         if self.fleet.update(t_s) == Source.LOCAL:
             return False  # every member's local trajectory is fresh at t_s
         return self.global_ref.expired(t_s)
 
     def sample(self, t_s: float) -> Setpoint:
+        if self.fleet.frozen_at_s is not None:
+            self.samples[Source.GLOBAL] += 1
+            return self._hold_setpoint(t_s)
         local = self.local if self.fleet.update(t_s) == Source.LOCAL else None
         if local is not None:  # read after the decision: the one checked fresh, or newer
             self.samples[Source.LOCAL] += 1
             return local.sample(t_s)
         self.samples[Source.GLOBAL] += 1
         return self.global_ref.sample(t_s)
+
+    def position_at(self, t_s: float) -> np.ndarray:
+        """Where this vehicle is told to be at ``t_s`` (no decision made, nothing counted)."""
+        if self.fleet.frozen_at_s is not None:
+            return self._hold_setpoint(t_s).pos_ned_m
+        local = self.fleet.fresh(self, t_s) if self.fleet.mode == Source.LOCAL else None
+        return (local or self.global_ref).sample(t_s).pos_ned_m
+
+    # ------------------------------------------------------------ pause (the governor)
+    def freeze(self, t_s: float) -> None:
+        """Hold the point this vehicle is told to be at, at ``t_s`` (what it flies now)."""
+        self._hold = self.position_at(t_s).copy()
+        self._hold_yaw = self.global_ref.sample(t_s).yaw_rad
+
+    def thaw(self, paused_s: float) -> None:
+        """The plan resumes ``paused_s`` later: the global reference shifts by it, and the
+        local trajectory (planned on the old mission clock) is dropped."""
+        self.global_ref = shifted(self.global_ref, paused_s)
+        self._local = None
+
+    def _hold_setpoint(self, t_s: float) -> Setpoint:
+        zero = np.zeros(3)
+        return Setpoint(t_s, self._hold.copy(), zero, zero.copy(), self._hold_yaw)
 
 
 class Bridge:

@@ -1,0 +1,157 @@
+"""The time governor: the mission clock pauses while the fleet cannot keep up, and resumes.
+
+A slow process (a starved simulator, a late worker, a loaded ground station) shows as
+*tracking lag*: a vehicle's measured position (carried to now at its measured velocity) far
+from the setpoint it is flying at the same mission time. Flying on would make the fleet's
+geometry differ from the verified plan's, so the governor pauses the mission instead, and a
+slow process makes the mission slower, not unsafe.
+
+Rule (:class:`GovernorLogic`, pure; shared-clock seconds, metres):
+
+* **pause** when any active vehicle's lag exceeds ``pause_lag_m`` or the safety supervisor is
+  intervening (it overrides setpoints: the vehicles it holds would fall behind the clock);
+* **resume** once every lag has been below ``resume_lag_m`` and the supervisor idle for
+  ``resume_hold_s`` in a row (hysteresis: no pause/resume chatter).
+
+While paused (:class:`Governor`) every vehicle holds its reference point at the pause instant
+(zero velocity and acceleration: plan time stands still for the whole fleet, so the plan's
+geometry between vehicles is kept), and the moving obstacles — scripted on plan time — stand
+still too. On resume the mission clock gets a higher epoch with the offset grown by the pause
+(``swarm/<fleet>/mission/clock``: the workers re-shift their references), the ground station
+re-shifts the global references and the leg waits, and the fleet returns to the workers'
+trajectories once they are fresh again (the bridge's hold-off).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class GovernorParams:
+    pause_lag_m: float = 1.0  # a vehicle this far from its setpoint: pause
+    resume_lag_m: float = 0.4  # every vehicle closer than this ...
+    resume_hold_s: float = 1.0  # ... for this long (shared s), and the supervisor idle: resume
+    period_s: float = 0.1  # shared seconds between checks
+
+    def __post_init__(self) -> None:
+        if not 0 < self.resume_lag_m < self.pause_lag_m:
+            raise ValueError(f"governor: need 0 < resume_lag_m ({self.resume_lag_m}) < "
+                             f"pause_lag_m ({self.pause_lag_m})")
+        for name in ("resume_hold_s", "period_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"governor: {name} must be > 0")
+
+
+class Action(Enum):
+    NONE = "none"
+    PAUSE = "pause"
+    RESUME = "resume"
+
+
+@dataclass
+class GovernorLogic:
+    """Pause/resume decisions from (time, worst lag, supervisor active); no I/O."""
+
+    params: GovernorParams = field(default_factory=GovernorParams)
+    paused: bool = False
+    _clear_since_s: float | None = None
+
+    def update(self, t_s: float, worst_lag_m: float, safety_active: bool) -> Action:
+        p = self.params
+        lag = worst_lag_m if math.isfinite(worst_lag_m) else 0.0
+        if not self.paused:
+            if lag > p.pause_lag_m or safety_active:
+                self.paused, self._clear_since_s = True, None
+                return Action.PAUSE
+            return Action.NONE
+        if lag < p.resume_lag_m and not safety_active:
+            if self._clear_since_s is None:
+                self._clear_since_s = t_s
+            if t_s - self._clear_since_s >= p.resume_hold_s:
+                self.paused, self._clear_since_s = False, None
+                return Action.RESUME
+        else:
+            self._clear_since_s = None
+        return Action.NONE
+
+
+@dataclass
+class Pause:
+    t_s: float  # shared time it began
+    reason: str
+    duration_s: float = math.nan
+
+
+class Governor:
+    """Runs :class:`GovernorLogic` on the link's loop for a planned mission.
+
+    ``lags(t_s)`` gives each active vehicle's tracking lag [m]; ``safety_active()`` the
+    supervisor's state; ``freeze(t_s)`` / ``resume(paused_s)`` act on the mission (hold every
+    reference at the plan instant / shift the mission clock by the pause)."""
+
+    def __init__(self, clock, lags: Callable[[float], dict[int, float]],
+                 safety_active: Callable[[], bool], freeze: Callable[[float], None],
+                 resume: Callable[[float], None], params: GovernorParams | None = None) -> None:
+        self.clock, self.lags, self.safety_active = clock, lags, safety_active
+        self.freeze, self.resume = freeze, resume
+        self.logic = GovernorLogic(params or GovernorParams())
+        self.pauses: list[Pause] = []
+        self.max_lag_m = 0.0
+        self._task: asyncio.Task | None = None
+
+    @property
+    def paused(self) -> bool:
+        return self.logic.paused
+
+    def step(self, t_s: float) -> Action:
+        lags = self.lags(t_s)
+        worst = max(lags.values(), default=0.0)
+        self.max_lag_m = max(self.max_lag_m, worst)
+        active = self.safety_active()
+        action = self.logic.update(t_s, worst, active)
+        if action is Action.PAUSE:
+            who = max(lags, key=lags.get) if lags else None
+            reason = ("safety supervisor intervening" if active and worst <= self.logic.params
+                      .pause_lag_m else f"vehicle {who} lags {worst:.2f} m")
+            self.pauses.append(Pause(t_s, reason))
+            log.warning("governor: mission clock paused at t=%.1f s (%s)", t_s, reason)
+            self.freeze(t_s)
+        elif action is Action.RESUME:
+            pause = self.pauses[-1]
+            pause.duration_s = t_s - pause.t_s
+            log.warning("governor: mission clock resumed after %.1f s", pause.duration_s)
+            self.resume(pause.duration_s)
+        return action
+
+    def start(self) -> None:
+        self._task = asyncio.ensure_future(self._run())
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            await asyncio.gather(self._task, return_exceptions=True)
+            self._task = None
+
+    async def _run(self) -> None:
+        wall = self.clock.wall_seconds(self.logic.params.period_s)
+        while True:
+            self.step(self.clock.now_s())
+            await asyncio.sleep(wall)
+
+    def summary(self) -> dict:
+        done = [p.duration_s for p in self.pauses if math.isfinite(p.duration_s)]
+        return {"pauses": len(self.pauses), "time_paused_s": round(float(np.sum(done)), 2),
+                "max_lag_m": round(self.max_lag_m, 3), "paused_at_end": self.paused,
+                "log": [{"t_s": round(p.t_s, 2), "reason": p.reason,
+                         "duration_s": None if math.isnan(p.duration_s)
+                         else round(p.duration_s, 2)} for p in self.pauses]}
