@@ -6,8 +6,8 @@ and its tlog.
 No-collision criterion asserted (flown telemetry, every pair, every 50 ms sample):
 * physical: ``min_contact_ratio ≥ 1`` — horizontally ≥ 2 × vehicle radius (0.5 m, rotors do
   not touch) or, closer than that, ≥ vertical_m (1.5 m) apart (downwash); strict, no tolerance;
-* the separation spec: ``min_separation_ratio ≥ 0.95`` — the planner's 0.8 m / 1.5 m rule with
-  a stated 5 % tolerance (4 cm horizontally) for tracking error;
+* the separation spec: ``min_separation_ratio ≥ 1.0`` — the planner's 0.8 m / 1.5 m rule, no
+  tolerance (hello4 flies at about 1.22; test_fly_cli asserts the same on the same path);
 * clearance ≥ vehicle radius from every static obstacle, and from every moving obstacle at
   the sample's time on the mission clock.
 
@@ -36,7 +36,7 @@ def test_hello4_planned_mission_through_workers_end_to_end(tmp_path):
     flight = planned["flight"]
     assert flight["samples"] > 400  # 20 Hz over the whole flight
     assert flight["min_contact_ratio"] >= 1.0
-    assert flight["min_separation_ratio"] >= 0.95
+    assert flight["min_separation_ratio"] >= 1.0
     radius = 0.25
     assert flight["min_static_clearance_m"] >= radius
     assert flight["min_moving_clearance_m"] >= radius

@@ -161,8 +161,16 @@ def test_sim_processes_are_the_fewest_that_fit_and_evenly_filled(count, most):
     processes = -(-count // per)
     assert per <= most
     assert processes == -(-count // most)  # no more processes than needed
+    # Evenly filled: ``per`` is the least that fits count into that many processes, so every
+    # process but the last is full and the last one is short by fewer than `processes`.
+    assert per * processes >= count > (per - 1) * processes
     sizes = [min(per, count - k * per) for k in range(processes)]
     assert sum(sizes) == count
-    assert max(sizes) - min(sizes) <= processes  # even: the last is not a remainder of 2
-    assert balanced_per_process(27) == 14
-    assert balanced_per_process(100) == 25
+    assert min(sizes) >= 1
+    assert max(sizes) - min(sizes) < processes  # 27 → 14 + 13, not 25 + 2
+
+
+def test_sim_processes_balanced_examples():
+    assert [balanced_per_process(n) for n in (1, 25, 26, 27, 50, 51, 100)] == [
+        1, 25, 13, 14, 25, 17, 25]
+    assert balanced_per_process(10, 4) == 4  # 4 + 4 + 2: three processes either way

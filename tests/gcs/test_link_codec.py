@@ -25,7 +25,14 @@ from gcs.link.autopilots.px4 import MODES as PX4_MODES
 from gcs.link.autopilots.px4 import pack_custom_mode
 from gcs.link.frames import FrameMode, FrameOffsets, geodetic_to_ned
 from gcs.link.mavlink_env import mavlink, new_parser
-from gcs.link.samples import GeodeticPosition, GlobalPosition, HomePosition, LocalPosition
+from gcs.link.samples import (
+    CommandAck,
+    GeodeticPosition,
+    GlobalPosition,
+    Heartbeat,
+    HomePosition,
+    LocalPosition,
+)
 from gcs.model.trajectory import Setpoint
 from gcs.model.vehicle import LandedState
 
@@ -93,21 +100,28 @@ def test_command_long_round_trip_and_nan_refused():
 
 
 def test_decode_local_position_heartbeat_extended_state_and_ack():
-    peer = new_parser(4, 1)
     pos = codec.decode(wire(mavlink.MAVLink_local_position_ned_message(1500, 1, -2, -3, .1, .2,
                                                                        -.3)))
     assert isinstance(pos, LocalPosition)
     assert pos.time_boot_s == 1.5
-    np.testing.assert_allclose(pos.pos_own_ned_m, [1, -2, -3])
-    np.testing.assert_allclose(pos.vel_ned_m_s, [.1, .2, -.3], rtol=1e-6)
+    np.testing.assert_array_equal(pos.pos_own_ned_m, [1, -2, -3])  # exact in float32
+    np.testing.assert_array_equal(pos.vel_ned_m_s, np.float32([.1, .2, -.3]))  # as carried
+    # Every field of the HEARTBEAT; "armed" is the SAFETY_ARMED bit (128) of base_mode alone.
     hb = codec.decode(wire(mavlink.MAVLink_heartbeat_message(2, 12, 128 | 1, 393216, 4, 3)))
-    assert hb.armed
-    assert hb.custom_mode == 393216
-    ext = codec.decode(wire(mavlink.MAVLink_extended_sys_state_message(0, 2)))
-    assert ext.landed is LandedState.IN_AIR
-    ack = codec.decode(wire(mavlink.MAVLink_command_ack_message(400, 4, 0, 0, 255, 190)))
-    assert (ack.command, ack.result, ack.target_system) == (400, 4, 255)
-    assert peer is not None
+    assert hb == Heartbeat(mav_type=2, autopilot=12, base_mode=129, custom_mode=393216,
+                           system_status=4, armed=True)
+    for base_mode in (0, 1, 64 | 16 | 8 | 4 | 1):  # every other flag set: still disarmed
+        quiet = codec.decode(wire(mavlink.MAVLink_heartbeat_message(2, 12, base_mode, 0, 3, 3)))
+        assert quiet.armed is False, base_mode
+    # Each MAV_LANDED_STATE to its own LandedState; an unknown code is UNKNOWN.
+    landed = {code: codec.decode(wire(mavlink.MAVLink_extended_sys_state_message(0, code))).landed
+              for code in range(7)}
+    assert landed == {0: LandedState.UNKNOWN, 1: LandedState.ON_GROUND, 2: LandedState.IN_AIR,
+                      3: LandedState.TAKEOFF, 4: LandedState.LANDING, 5: LandedState.UNKNOWN,
+                      6: LandedState.UNKNOWN}
+    ack = codec.decode(wire(mavlink.MAVLink_command_ack_message(400, 4, 37, 0, 255, 190)))
+    assert ack == CommandAck(command=400, result=4, progress=37, target_system=255,
+                             target_component=190)
 
 
 def test_decode_param_value_strips_padding():

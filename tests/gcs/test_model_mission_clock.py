@@ -17,13 +17,29 @@ seconds = st.floats(-1e7, 1e7, allow_nan=False)
 epochs = st.integers(0, MAX_EPOCH)
 
 
+whole_seconds = st.integers(-10**7, 10**7).map(float)  # exact in float64: sums are exact
+
+
+@given(whole_seconds, whole_seconds, epochs)
+def test_plan_time_starts_at_the_offset_and_runs_with_shared_time(offset_s, d_s, epoch):
+    # Independent of the formula: plan time is 0 at shared time offset_s and d seconds of
+    # shared time later it is d (sums of whole seconds below 2**53 are exact, so ==).
+    clock = MissionClock(offset_s, epoch)
+    assert clock.plan_time_s(offset_s) == 0.0
+    assert clock.plan_time_s(offset_s + d_s) == d_s
+    assert clock.shared_time_s(d_s) == offset_s + d_s
+    assert clock.shared_time_s(0.0) == offset_s
+
+
 @given(seconds, seconds, epochs)
 def test_plan_time_and_shared_time_are_inverse(offset_s, t_s, epoch):
     clock = MissionClock(offset_s, epoch)
     tau = clock.plan_time_s(t_s)
-    assert tau == t_s - offset_s
-    assert clock.shared_time_s(tau) == pytest.approx(t_s, abs=1e-8)
-    assert clock.plan_time_s(clock.shared_time_s(tau)) == pytest.approx(tau, abs=1e-8)
+    # One subtraction and one addition round each: at most 2 ulp of the largest magnitude
+    # involved (|t|, |offset| ≤ 1e7, so ≤ 2 · 2**-29 ≈ 3.7e-9 s), never more.
+    ulp = math.ulp(max(abs(t_s), abs(offset_s), abs(tau)))
+    assert abs(clock.shared_time_s(tau) - t_s) <= 2 * ulp
+    assert abs(clock.plan_time_s(clock.shared_time_s(tau)) - tau) <= 4 * ulp
 
 
 def test_the_offset_moves_plan_time_zero():

@@ -153,9 +153,11 @@ def test_planned_paths_are_separated_in_continuous_time(seed, n):
     pick = rng.choice(len(cells), 2 * n, replace=False)
     starts, goals = [cells[i] for i in pick[:n]], [cells[i] for i in pick[n:]]
     plan = plan_prioritized(grid, sep(0.0), starts, goals, time_budget_s=10)
-    paths = [p.cells for p in plan.paths if p is not None]
-    if len(paths) < 2:
-        return
+    # An open grid with distinct start and goal cells: every vehicle gets a path.
+    assert plan.status is MultiStatus.SOLVED, plan.failed
+    assert plan.failed == ()
+    paths = [p.cells for p in plan.paths]
+    assert [(c[0], c[-1]) for c in paths] == list(zip(starts, goals, strict=True))
     v = verify(trajs_of(grid, paths, Parametrisation.EXACT), SPEC, world_of(grid),
                sample_dt_s=0.01)
     assert v.min_ratio >= 1.0 - 1e-9, v.conflicts[:3]

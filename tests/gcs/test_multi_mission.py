@@ -96,12 +96,14 @@ def test_the_last_tick_is_tick_for_and_keeps_the_limits(monkeypatch):
 
 def test_tud27_mission_is_verified_and_forms_the_patterns():
     sc = load_scenario(ROOT / "scenarios/tud27.toml")
-    plan = plan_mission(sc, sample_dt_s=0.05)
+    # Sampled every 10 ms the Lipschitz bound between samples proves the spec in continuous
+    # time (lower bound 1.048 measured; at 50 ms it was 1.0004, too close to the edge).
+    plan = plan_mission(sc, sample_dt_s=0.01)
     assert plan.status is MissionStatus.VERIFIED
     v = plan.verification
     assert len(v.conflicts) == 0
     assert v.min_ratio >= 1.0
-    assert v.min_ratio_lower_bound > 0.95  # the metric cannot dip further between samples
+    assert v.min_ratio_lower_bound >= 1.0  # the metric cannot dip below 1 between samples
     assert v.min_static_clearance_m >= sc.separation.vehicle_radius_m
     assert v.min_moving_clearance_m >= sc.separation.vehicle_radius_m
     assert not v.out_of_bounds

@@ -213,22 +213,39 @@ def test_auto_disarm_when_no_takeoff_follows_arming():
 def test_gcs_link_loss_action_is_latched_until_mode_change():
     c = make()
     c.params.set("NAV_DLL_ACT", 1)  # Hold
+    assert c.params.get("COM_DL_LOSS_T") == 10.0
     assert c.request_arm(0.0) == REJECTED  # no GCS seen
     c.on_gcs_heartbeat(0.0)
-    t = fly_offboard(c)
-    c.on_setpoint(setpoint(), 11.0)
-    c.update(11.0, snap((0, 0, -3), landed=False, armed=True), 1.0)  # 11 s > COM_DL_LOSS_T 10 s
+    t_air = fly_offboard(c)
+    flying = snap((0, 0, -3), landed=False, armed=True)
+    for t in (t_air, 5.0, 9.9, 10.0):  # fresh setpoints, last GCS HEARTBEAT at 0: not > 10 s yet
+        c.on_setpoint(setpoint(), t)
+        c.update(t, flying, 1.0)
+        assert (c.nav_state, c.failsafe) == (NavState.OFFBOARD, Failsafe.NONE), t
+    c.on_setpoint(setpoint(), 10.1)
+    c.update(10.1, flying, 1.0)  # 10.1 s > COM_DL_LOSS_T
     assert c.nav_state is NavState.AUTO_LOITER
     assert c.failsafe is Failsafe.GCS_LINK_LOSS
     c.on_gcs_heartbeat(11.5)
     c.on_setpoint(setpoint(), 11.5)
-    c.update(11.5, snap((0, 0, -3), landed=False, armed=True), 1.0)
+    c.update(11.5, flying, 1.0)
     assert c.nav_state is NavState.AUTO_LOITER  # stays until the user changes the mode
+    assert c.failsafe is Failsafe.GCS_LINK_LOSS
     assert c.request_mode(NavState.OFFBOARD, 11.6) == ACCEPTED
-    c.update(11.7, snap((0, 0, -3), landed=False, armed=True), 1.0)
+    c.update(11.7, flying, 1.0)
     assert c.nav_state is NavState.OFFBOARD
     assert c.failsafe is Failsafe.NONE
-    assert t > 0
+
+
+def test_gcs_link_loss_with_nav_dll_act_0_does_nothing():
+    c = make()
+    assert c.params.get("NAV_DLL_ACT") == 0  # PX4's default: disabled
+    c.on_gcs_heartbeat(0.0)
+    t_air = fly_offboard(c)
+    for t in (t_air, 10.1, 30.0):
+        c.on_setpoint(setpoint(), t)
+        c.update(t, snap((0, 0, -3), landed=False, armed=True), 1.0)
+        assert (c.nav_state, c.failsafe) == (NavState.OFFBOARD, Failsafe.NONE), t
 
 
 def test_home_is_set_at_arming():
