@@ -1,7 +1,8 @@
 """The bridge's fleet-wide guidance (pure logic, injected send times): one stale or missing
 worker trajectory puts every vehicle on the verified plan; the fleet returns to the local
 trajectories only after all have been fresh for the hold-off; on the plan, a vehicle whose
-plan has ended holds; the switches and the time on the plan are counted.
+plan has ended holds; the switches and the time on the plan are counted. A single vehicle's
+GuidedReference (a fleet of one): its fresh local trajectory, else the plan, else hold.
 
 Budget: < 2 s.
 """
@@ -102,17 +103,30 @@ def test_on_the_plan_a_vehicle_holds_once_its_plan_has_ended():
     assert not any(g.expired(2.6) for g in guided)
 
 
+@pytest.mark.parametrize("make", [
+    lambda glob: GuidedReference(glob, stale_s=0.5),  # a fleet of one, made by the reference
+    lambda glob: GuidedReference(glob, FleetGuidance(stale_s=0.5, holdoff_s=0.0)),
+], ids=["own-fleet", "given-fleet"])
 @settings(max_examples=50)
 @given(st.floats(0, 30), st.floats(0, 3))
-def test_a_single_vehicle_uses_its_fresh_local_else_the_plan(t, age):
-    glob = _line([0, 0, -2], [20, 0, -2], 0.0, 20.0)
-    g = GuidedReference(glob, FleetGuidance(stale_s=0.5, holdoff_s=0.0))
-    g.local = _line([0, 1, -2], [2, 1, -2], t - age, 2.0, samples=21)
+def test_a_single_vehicle_uses_its_fresh_local_else_the_plan(make, t, age):
+    glob = _line([0, 0, -2], [20, 0, -2], 0.0, 20.0)  # the plan ends at 20 s
+    g = make(glob)
+    local = _line([0, 1, -2], [2, 1, -2], t - age, 2.0, samples=21)
+    g.local = local
+    fresh = t - local.t_start_s <= 0.5  # planned at most stale_s ago (age, as floats see it)
     sp = g.sample(t)
-    if age <= 0.5:
-        np.testing.assert_array_equal(sp.pos_ned_m, g.local.sample(t).pos_ned_m)
-        assert g.samples[Source.LOCAL] == 1
-    else:
-        np.testing.assert_array_equal(sp.pos_ned_m, glob.sample(t).pos_ned_m)
-        assert g.samples[Source.GLOBAL] == 1
-    assert not g.expired(t) or (t > 20.0 and age > 0.5)
+    chosen = local if fresh else glob
+    np.testing.assert_array_equal(sp.pos_ned_m, chosen.sample(t).pos_ned_m)
+    assert g.samples == {Source.LOCAL: int(fresh), Source.GLOBAL: int(not fresh)}
+    # The stream holds only when neither a fresh local trajectory nor the plan is left.
+    assert g.expired(t) == (t > 20.0 and not fresh)
+
+
+def test_guided_reference_expires_only_when_both_do():
+    g = GuidedReference(_line([0, 0, -2], [1, 0, -2], 0.0, 1.0), stale_s=0.5)
+    assert not g.expired(0.5)
+    assert g.expired(1.5)  # no local, global over → the stream holds
+    g.local = _line([1, 0, -2], [1.5, 0, -2], 1.4, 2.0)
+    assert not g.expired(1.5)
+    assert g.expired(2.5)  # local planned 1.1 s ago: stale

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from gcs.bus import MemoryBus, MemoryNetwork
@@ -31,7 +31,6 @@ from gcs.model.separation import SeparationSpec
 from gcs.model.trajectory import Trajectory
 from gcs.model.vehicle import VehicleState
 from gcs.model.world import Bounds, MovingObstacle, PathMode, World
-from gcs.workers.bridge import GuidedReference, Source
 from gcs.workers.local_worker import LocalWorker
 from gcs.workers.obstacles import observe
 from gcs.workers.plan_file import PlanFileError, load_references, save_references, shifted, window
@@ -67,33 +66,6 @@ def test_plan_file_round_trip_and_window(tmp_path):
     np.testing.assert_allclose(later.sample(105.1).pos_ned_m, ref.sample(5.1).pos_ned_m)
     with pytest.raises(ValueError, match="empty window"):
         window(ref, 11.0)
-
-
-# ------------------------------------------------------------ guided reference
-@settings(max_examples=50)
-@given(st.floats(0, 30), st.floats(0, 3))
-def test_guided_reference_uses_fresh_local_else_global(t, age):
-    glob = _line([0, 0, -2], [20, 0, -2], 0.0, 20.0)
-    local = _line([0, 1, -2], [2, 1, -2], t - age, 2.0, samples=21)
-    g = GuidedReference(glob, stale_s=0.5)
-    g.local = local
-    sp = g.sample(t)
-    if age <= 0.5:
-        np.testing.assert_array_equal(sp.pos_ned_m, local.sample(t).pos_ned_m)
-        assert g.samples[Source.LOCAL] == 1
-    else:
-        np.testing.assert_array_equal(sp.pos_ned_m, glob.sample(t).pos_ned_m)
-        assert g.samples[Source.GLOBAL] == 1
-    assert not g.expired(t) or (t > 20.0 and age > 0.5)
-
-
-def test_guided_reference_expires_only_when_both_do():
-    g = GuidedReference(_line([0, 0, -2], [1, 0, -2], 0.0, 1.0), stale_s=0.5)
-    assert not g.expired(0.5)
-    assert g.expired(1.5)  # no local, global over → the stream holds
-    g.local = _line([1, 0, -2], [1.5, 0, -2], 1.4, 2.0)
-    assert not g.expired(1.5)
-    assert g.expired(2.5)  # local planned 1.1 s ago: stale
 
 
 # ------------------------------------------------------------ the worker
