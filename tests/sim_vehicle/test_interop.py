@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import math
 import os
+import re
 import selectors
 import signal
 import socket
@@ -124,17 +125,23 @@ class _Console:
         os.set_blocking(proc.stdout.fileno(), False)
         self._sel.register(proc.stdout, selectors.EVENT_READ)
         self._buf = ""
+        self._cursor = 0  # lines before this were consumed by an earlier wait_for
 
     def send(self, command: str) -> None:
         self.proc.stdin.write(command + "\n")
         self.proc.stdin.flush()
 
-    def wait_for(self, fragment: str, timeout: float) -> str | None:
+    def wait_for(self, pattern: str, timeout: float) -> str | None:
+        """The first line after the previous match that matches regex ``pattern`` (already
+        read or within timeout), else None; lines before a match are consumed, so a later
+        wait never matches an earlier message."""
         deadline = time.monotonic() + timeout
         while True:
-            for line in self.lines:
-                if fragment in line:
-                    return line
+            for k in range(self._cursor, len(self.lines)):
+                if re.search(pattern, self.lines[k]):
+                    self._cursor = k + 1
+                    return self.lines[k]
+            self._cursor = len(self.lines)
             left = deadline - time.monotonic()
             if left <= 0:
                 return None
@@ -155,14 +162,18 @@ def test_mavproxy_reads_mode_and_arm_state(vehicle, spawn, tmp_path: Path):
                  module=None, console=True, stop_signal=signal.SIGINT,
                  cwd=tmp_path)  # MAVProxy writes its files into the working directory
     console = _Console(proc)
-    assert console.wait_for("Detected vehicle 1:1", 15.0) is not None
-    assert console.wait_for("Mode LOITER", 5.0) is not None  # PX4 AUTO.LOITER (Hold)
+    # Lines are matched in order (each wait starts after the previous match) and whole: MAVProxy
+    # prints the arm state alone on a line, "ARMED" or "DISARMED" (measured, 1.8.75).
+    assert console.wait_for(r"Detected vehicle 1:1", 15.0) is not None
+    assert console.wait_for(r"Mode LOITER$", 5.0) is not None  # PX4 AUTO.LOITER (Hold)
+    assert not any(re.search(r"(?<![A-Z])ARMED$", line) for line in console.lines)  # boots safe
     console.send("arm throttle")
-    assert console.wait_for("COMPONENT_ARM_DISARM: ACCEPTED", 5.0) is not None
-    assert console.wait_for("ARMED", 5.0) is not None
+    assert console.wait_for(r"COMPONENT_ARM_DISARM: ACCEPTED$", 5.0) is not None
+    assert console.wait_for(r"(?<![A-Z])ARMED$", 5.0) is not None  # not "DISARMED"
     # MAVProxy's "mode OFFBOARD" does not work against PX4 in 1.8.75; the raw command does.
     console.send("long DO_SET_MODE 1 3 0")
-    assert console.wait_for("DO_SET_MODE: ACCEPTED", 5.0) is not None
-    assert console.wait_for("Mode POSCTL", 5.0) is not None
+    assert console.wait_for(r"DO_SET_MODE: ACCEPTED$", 5.0) is not None
+    assert console.wait_for(r"Mode POSCTL$", 5.0) is not None
     console.send("disarm")
-    assert console.wait_for("DISARMED", 5.0) is not None
+    assert console.wait_for(r"COMPONENT_ARM_DISARM: ACCEPTED$", 5.0) is not None
+    assert console.wait_for(r"(?<![A-Z])DISARMED$", 5.0) is not None
