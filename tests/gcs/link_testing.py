@@ -1,5 +1,6 @@
 """Test helpers for the link tests: a raw pymavlink UDP peer (a plain socket that packs and
-parses with pymavlink, nothing of gcs.link) and an asyncio runner with a hard time limit."""
+parses with pymavlink, nothing of gcs.link), an asyncio runner with a hard time limit, and the
+loss-report bound the integration tests check against real processes."""
 
 from __future__ import annotations
 
@@ -7,6 +8,19 @@ import asyncio
 import socket
 
 from gcs.link.mavlink_env import mavlink
+
+# docs/link.md: a vehicle is lost after lost_after_s (default 3 s) of silence; the check runs
+# every check_period_s (0.1 s), so the report is at most 0.1 s late.
+LOST_AFTER_S = 3.0
+LOSS_CHECK_PERIOD_S = 0.1
+# Integration tests run real processes on a shared 2-core machine, where the ground station's
+# event loop (and the test reading it) can be starved. Measured at load average 7-8:
+# asyncio.sleep(0.02) overshot by at most 0.018 s (p99.9 0.013 s, 1943 sleeps over 40 s); a
+# full suite run adds sim processes on the same cores. 1 s covers stalls 50 x that size; the
+# exact report time (within one check period) is the virtual-clock unit tests' to prove.
+SCHEDULING_SLACK_S = 1.0
+LOSS_REPORTED_WITHIN_S = LOST_AFTER_S + LOSS_CHECK_PERIOD_S + SCHEDULING_SLACK_S
+"""Silence [s] by which a vehicle that went silent must have been reported lost."""
 
 
 def run(coro, timeout_s: float = 10.0):

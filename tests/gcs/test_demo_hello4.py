@@ -11,20 +11,27 @@ No-collision criterion asserted (flown telemetry, every pair, every 50 ms sample
 * clearance ≥ vehicle radius from every static obstacle, and from every moving obstacle at
   the sample's time on the mission clock.
 
-Budget: < 90 s (about 45 s of real-time flight plus start-up).
+Budget: < 70 s (the mission's 40 s of real-time flight plus start-up; test_fly_cli's bounds).
 """
 
 import pytest
 
-from tests.gcs.test_fly_cli import check_hello4_flown, fly_with_tlog, pid_gone, scenario_copy
+from tests.gcs.test_fly_cli import (
+    MISSION_WALL_S,
+    STARTUP_WALL_S,
+    check_hello4_flown,
+    fly_with_tlog,
+    pid_gone,
+    scenario_copy,
+)
 
 pytestmark = pytest.mark.integration
 
 SLOT_TOL_M = 0.3
 
 
-def test_hello4_planned_mission_through_workers_end_to_end(tmp_path):
-    path = scenario_copy(tmp_path, 80)
+def test_hello4_planned_mission_through_workers_end_to_end(tmp_path, instances):
+    path = scenario_copy(tmp_path, instances.take(4))
     tlog = tmp_path / "demo.tlog"
     summary, wall = fly_with_tlog(path, tlog, timeout_s=150, stderr_tail=3000)
     assert summary["status"] == "ok"
@@ -47,7 +54,8 @@ def test_hello4_planned_mission_through_workers_end_to_end(tmp_path):
     assert all(s["event"] == "stopped" for s in stats)
     assert sum(s["fallbacks"] for s in stats) <= 0.05 * sum(s["plans"] for s in stats)
     assert all(pid_gone(p) for p in [summary["sim_pid"], *planned["worker_pids"]])
-    assert wall < 90
+    assert sum(p["wall_s"] for p in summary["phases"]) < MISSION_WALL_S
+    assert wall < MISSION_WALL_S + STARTUP_WALL_S
 
     # Every vehicle reached its slot and its waypoint (fixed assignment: vehicle k → k),
     # landed below the waypoint set and is disarmed — from the tlog's telemetry.

@@ -21,15 +21,25 @@ import pytest
 
 from gcs.config import load_scenario
 from gcs.link.mavlink_env import mavlink, mavutil
+from tests.gcs.link_testing import LOSS_REPORTED_WITHIN_S, LOST_AFTER_S
 
 pytestmark = pytest.mark.integration
 
 ROOT = Path(__file__).resolve().parents[2]
 GCS = str(Path(sys.executable).with_name("gcs"))
+STDERR_POLL_S = 0.2  # StderrLines reads the child's stderr at least this often
+# Time bounds from the spec, not from a measured run. hello4.toml: the mission flies in well
+# under 40 s at speedup 1 (its plan is 34.4 s long; the phases took 33.5 s in one run).
+# Start-up and shut-down around it (sim fleet, discovery, preflight, planning, workers,
+# landing report) within the longest single start-up wait gcs fly itself accepts: the sim
+# fleet's ready timeout, 30 s (12.8 s in that run at load average 7).
+MISSION_WALL_S = 40.0
+STARTUP_WALL_S = 30.0
 
 
 def scenario_copy(tmp_path: Path, first_instance: int, **replace: str) -> Path:
-    """hello4 on other instances (ports) than any other test; patterns copied alongside."""
+    """hello4 on instances ``first_instance..+3`` (take them from the ``instances`` fixture:
+    ports no other test or concurrent run uses); patterns copied alongside."""
     text = (ROOT / "scenarios" / "hello4.toml").read_text()
     text = text.replace("first_instance = 0", f"first_instance = {first_instance}")
     for old, new in replace.items():
@@ -93,10 +103,10 @@ def fly_with_tlog(path, tlog, timeout_s: float, stderr_tail: int = 2000) -> tupl
     return json.loads(done.stdout.strip().splitlines()[-1]), wall
 
 
-def test_fly_hello4_end_to_end_in_real_time(tmp_path):
-    path = scenario_copy(tmp_path, 64)
+def test_fly_hello4_end_to_end_in_real_time(tmp_path, instances):
+    path = scenario_copy(tmp_path, instances.take(4))
     tlog = tmp_path / "hello4.tlog"
-    summary, wall = fly_with_tlog(path, tlog, timeout_s=90)
+    summary, wall = fly_with_tlog(path, tlog, timeout_s=MISSION_WALL_S + STARTUP_WALL_S + 20)
     assert summary["status"] == "ok"
     assert len(summary["links"]) == 4  # per-vehicle ports
     assert summary["landed"] is True
@@ -104,8 +114,8 @@ def test_fly_hello4_end_to_end_in_real_time(tmp_path):
     assert summary["min_separation_ratio"] >= 1.0  # flown, not only planned
     assert summary["setpoints_refused"] == 0
     assert any("NAV_DLL_ACT = 1 (corrected" in line for line in summary["preflight"])
-    assert wall < 60
-    assert sum(p["wall_s"] for p in summary["phases"]) < 40  # the issue: flies in < 40 s
+    assert sum(p["wall_s"] for p in summary["phases"]) < MISSION_WALL_S
+    assert wall < MISSION_WALL_S + STARTUP_WALL_S
     assert pid_gone(summary["sim_pid"])
 
     sc, tracks = check_hello4_flown(path, tlog, slot_tol_m=0.3)
@@ -131,7 +141,7 @@ class StderrLines:
                     self._cursor = k + 1
                     return self.lines[k]
             self._cursor = len(self.lines)
-            still_open = self._read(0.2)
+            still_open = self._read(STDERR_POLL_S)
             if time.monotonic() > deadline or not still_open:  # timeout, or the child exited
                 raise AssertionError(f"{pattern!r} not seen; stderr: {self.text()[-2000:]}")
 
@@ -149,13 +159,15 @@ class StderrLines:
         return "\n".join(self.lines) + self._pending
 
 
-def test_first_ctrl_c_holds_the_fleet_second_lands_it_on_separate_spots(tmp_path):
+def test_first_ctrl_c_holds_the_fleet_second_lands_it_on_separate_spots(tmp_path, instances,
+                                                                        free_udp_port):
     # This run also uses the shared scheme (all four vehicles on one ground-station port) and
     # --own-origin (each vehicle's local frame starts at its spawn point; the ground station
     # converts with offsets from HOME_POSITION).
-    path = scenario_copy(tmp_path, 68, **{
+    shared_url = f"udpin:127.0.0.1:{free_udp_port()}"
+    path = scenario_copy(tmp_path, instances.take(4), **{
         'scheme = "per_vehicle"   # instance i on udpin:127.0.0.1:14540+i':
-        'scheme = "shared"\nshared_url = "udpin:127.0.0.1:24968"'})
+        f'scheme = "shared"\nshared_url = "{shared_url}"'})
     tlog = tmp_path / "ctrlc.tlog"
     proc = subprocess.Popen([GCS, "fly", str(path), "--tlog", str(tlog), "--speedup", "2",
                              "--own-origin", "-v"], stdout=subprocess.PIPE,
@@ -180,7 +192,7 @@ def test_first_ctrl_c_holds_the_fleet_second_lands_it_on_separate_spots(tmp_path
     assert proc.returncode == 130, stderr.text() + err
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["status"] == "interrupted"
-    assert summary["links"] == ["udpin:127.0.0.1:24968"]  # one port for all four
+    assert summary["links"] == [shared_url]  # one port for all four
     assert summary["min_separation_ratio"] >= 1.0
     assert [p["kind"] for p in summary["phases"]] == ["takeoff"]  # the arch was never reached
     assert pid_gone(summary["sim_pid"])
@@ -199,6 +211,12 @@ def test_first_ctrl_c_holds_the_fleet_second_lands_it_on_separate_spots(tmp_path
         assert armed[s] is False
 
 
+@pytest.fixture(scope="module")
+def bad_input_instance(instances) -> int:
+    """One block of 4 for every bad-input case (they are refused before anything binds)."""
+    return instances.take(4)
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["fly", "no/such.toml"], r"no/such.toml"),
     (["fly", "{scenario}", "--speedup", "-1"], r"--speedup -1.0: must be a positive number"),
@@ -207,8 +225,8 @@ def test_first_ctrl_c_holds_the_fleet_second_lands_it_on_separate_spots(tmp_path
     (["fly", "{scenario}", "--no-sim", "--connect", "/dev/ttyUSB9:9600"],
      r"4 vehicle\(s\) on 9600 baud: even the minimum rates need"),
 ])
-def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
-    path = scenario_copy(tmp_path, 72)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, bad_input_instance, args, message):
+    path = scenario_copy(tmp_path, bad_input_instance)
     argv = [a.replace("{scenario}", str(path)) for a in args]
     done = subprocess.run([GCS, *argv], capture_output=True, text=True, timeout=20)
     assert done.returncode == 2
@@ -218,18 +236,19 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
 
 
 def test_no_sim_refuses_bad_failsafes_then_flies_and_never_stops_vehicles_it_did_not_start(
-        tmp_path):
+        tmp_path, instances):
     from gcs.clock import SharedClock
     from gcs.runtime.supervisor import FleetLaunch, SimSupervisor
 
     # Take off, then land on listed spots 1 m east of the spawn points (a transit leg first).
-    path = scenario_copy(tmp_path, 92, **{
+    first = instances.take(4)
+    path = scenario_copy(tmp_path, first, **{
         '  { kind = "formation", name = "arch", hold_s = 2.0 },\n': "",
         '  { kind = "waypoints", name = "beyond", hold_s = 1.0 },\n': "",
         '{ kind = "land", spots = "below" }':
         '{ kind = "land", spots = "list", points_ne_m = [[0, 0], [0, 2], [2, 0], [2, 2]] }'})
     sc = load_scenario(path)
-    ours = SimSupervisor(FleetLaunch(4, 92, sc.fleet.spawn_ned_m, 4), SharedClock())
+    ours = SimSupervisor(FleetLaunch(4, first, sc.fleet.spawn_ned_m, 4), SharedClock())
     try:
         ours.start()
         refused = subprocess.run([GCS, "fly", str(path), "--no-sim"], capture_output=True,
@@ -238,7 +257,7 @@ def test_no_sim_refuses_bad_failsafes_then_flies_and_never_stops_vehicles_it_did
         lines = refused.stderr.strip().splitlines()
         assert len(lines) == 1, refused.stderr
         assert "preflight refused" in lines[0]
-        assert "vehicle 93: COM_OBL_RC_ACT = 0" in lines[0], lines[0]
+        assert f"vehicle {first + 1}: COM_OBL_RC_ACT = 0" in lines[0], lines[0]
         assert ours.alive()
 
         tlog = tmp_path / "nosim.tlog"
@@ -272,8 +291,8 @@ def _children(pid: int) -> list[int]:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux")
-def test_a_killed_ground_station_leaves_no_simulated_vehicle_behind(tmp_path):
-    path = scenario_copy(tmp_path, 96)
+def test_a_killed_ground_station_leaves_no_simulated_vehicle_behind(tmp_path, instances):
+    path = scenario_copy(tmp_path, instances.take(4))
     proc = subprocess.Popen([GCS, "fly", str(path), "-v"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     stderr = StderrLines(proc)
@@ -298,8 +317,8 @@ def test_a_killed_ground_station_leaves_no_simulated_vehicle_behind(tmp_path):
             os.kill(sim_pid, signal.SIGTERM)  # the fleet our gcs fly started
 
 
-def test_a_lost_vehicle_aborts_the_mission_and_the_others_land(tmp_path):
-    path = scenario_copy(tmp_path, 100)
+def test_a_lost_vehicle_aborts_the_mission_and_the_others_land(tmp_path, instances):
+    path = scenario_copy(tmp_path, instances.take(4))
     tlog = tmp_path / "lost.tlog"
     proc = subprocess.Popen([GCS, "fly", str(path), "--per-process", "1", "--tlog", str(tlog),
                              "-v"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -313,8 +332,12 @@ def test_a_lost_vehicle_aborts_the_mission_and_the_others_land(tmp_path):
         frozen = min(_children(sim_pid))  # one vehicle process of our fleet: it goes silent
         os.kill(frozen, signal.SIGSTOP)
         t_stop = time.monotonic()
-        failed = stderr.wait_for(r"mission failed \(vehicle \d+ lost", 8)
-        assert time.monotonic() - t_stop < 4.5
+        # Reported lost after 3 s of silence (+ check period + stated slack, link_testing);
+        # gcs fly aborts on that event at once. wait_for polls until that deadline.
+        failed = stderr.wait_for(r"mission failed \(vehicle \d+ lost", LOSS_REPORTED_WITHIN_S)
+        assert time.monotonic() - t_stop <= LOSS_REPORTED_WITHIN_S + STDERR_POLL_S
+        silent_s = float(re.search(r"lost \((\d+\.\d) s silent\)", failed).group(1))
+        assert LOST_AFTER_S <= silent_s <= LOSS_REPORTED_WITHIN_S + 0.05  # printed to 0.1 s
         os.kill(frozen, signal.SIGCONT)  # back, but without setpoints: its failsafe holds it
         out, _ = proc.communicate(timeout=60)
     finally:

@@ -134,18 +134,21 @@ def test_ctrl_c_latch_holds_then_lands_then_ignores():
 
 
 @pytest.mark.integration
-def test_supervisor_reports_a_fleet_that_cannot_start_in_one_line_and_leaves_nothing():
+def test_supervisor_reports_a_fleet_that_cannot_start_in_one_line_and_leaves_nothing(
+        instances):
     import socket
 
     from gcs.clock import SharedClock
     from gcs.runtime.supervisor import FleetLaunch, SimStartError, SimSupervisor
 
+    first = instances.take(2)
+    taken = 30000 + first + 1  # the second vehicle's bind port (docs/sim_vehicle.md, i > 9)
     blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    blocker.bind(("127.0.0.1", 30105))  # instance 105's bind port (30000 + i above 9)
-    sup = SimSupervisor(FleetLaunch(2, 104, np.array([[0.0, 0, 0], [0, 2, 0]]), 2),
+    blocker.bind(("127.0.0.1", taken))
+    sup = SimSupervisor(FleetLaunch(2, first, np.array([[0.0, 0, 0], [0, 2, 0]]), 2),
                         SharedClock())
     try:
-        with pytest.raises(SimStartError, match=r"30105 .* already in use") as err:
+        with pytest.raises(SimStartError, match=rf"{taken} .* already in use") as err:
             sup.start(timeout_s=20)
         assert "\n" not in str(err.value)
         assert not sup.alive()  # stopped, nothing left running

@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from link_testing import SimProcess, run
+from link_testing import LOSS_REPORTED_WITHIN_S, LOST_AFTER_S, SimProcess, run
 
 from gcs.clock import SharedClock
 from gcs.link import (
@@ -174,9 +174,10 @@ def test_killed_vehicle_reported_lost_and_back_after_restart(sims):
             sims[0].kill()
             killed_at = loop.time()
             while not any(isinstance(e, VehicleLost) for e in events):
-                assert loop.time() - killed_at < 4.0, "loss not reported"
+                assert loop.time() - killed_at <= LOSS_REPORTED_WITHIN_S, "loss not reported"
                 await asyncio.sleep(0.02)
-            assert loop.time() - killed_at <= 3.5
+            lost = next(e for e in events if isinstance(e, VehicleLost))
+            assert LOST_AFTER_S <= lost.silence_s <= LOSS_REPORTED_WITHIN_S
             sims.append(await asyncio.to_thread(SimProcess, 5, port))  # restarted: new port
             while not any(isinstance(e, VehicleBack) for e in events):
                 assert loop.time() - killed_at < 10.0, "return not reported"

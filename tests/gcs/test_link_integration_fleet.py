@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from link_testing import run
+from link_testing import LOSS_REPORTED_WITHIN_S, LOST_AFTER_S, run
 
 from gcs.clock import SharedClock
 from gcs.link import CommandTimeout, FrameMode, GroundLink, LinkConfig, VehicleBack, VehicleLost
@@ -34,7 +34,6 @@ from gcs.runtime.supervisor import FleetLaunch, SimSupervisor
 
 pytestmark = pytest.mark.integration
 
-SHARED_FIRST, PER_FIRST = 80, 84  # instances (sysid = instance + 1): distinct from other tests
 ORIGIN = GeodeticPosition(47.397742, 8.545594, 488.0)  # sim-vehicle's default --origin
 SEP = SeparationSpec()
 FENCE = Bounds([-20, -20, -10], [20, 20, 0.5])
@@ -44,15 +43,18 @@ def grid(first_n: float, count: int = 4) -> np.ndarray:
     return np.array([[first_n + 2.0 * (k // 2), 2.0 * (k % 2), 0.0] for k in range(count)])
 
 
-def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tmp_path):
+def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tmp_path,
+                                                                             instances):
+    # Instances (sysid = instance + 1) of this run's block: ports no other test uses.
+    shared_first, per_first = instances.take(4), instances.take(4)
     tlog = tmp_path / "fleet.tlog"
     stats = tmp_path / "shared.json"
-    spawn = {**{SHARED_FIRST + 1 + k: p for k, p in enumerate(grid(0.0))},
-             **{PER_FIRST + 1 + k: p for k, p in enumerate(grid(4.0))}}
-    shared_ids = [SHARED_FIRST + 1 + k for k in range(4)]
-    per_ids = [PER_FIRST + 1 + k for k in range(4)]
+    spawn = {**{shared_first + 1 + k: p for k, p in enumerate(grid(0.0))},
+             **{per_first + 1 + k: p for k, p in enumerate(grid(4.0))}}
+    shared_ids = [shared_first + 1 + k for k in range(4)]
+    per_ids = [per_first + 1 + k for k in range(4)]
     ids = shared_ids + per_ids
-    per_urls = tuple(f"udpin:127.0.0.1:{20000 + i}" for i in range(PER_FIRST, PER_FIRST + 4))
+    per_urls = tuple(f"udpin:127.0.0.1:{20000 + i}" for i in range(per_first, per_first + 4))
     sups = []
 
     async def scenario():
@@ -67,9 +69,9 @@ def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tm
         try:
             port = link.network.transports[0].local_address[1]
             shared = SimSupervisor(FleetLaunch(
-                4, SHARED_FIRST, grid(0.0), 4, f"udpout:127.0.0.1:{port}", own_origin=True,
+                4, shared_first, grid(0.0), 4, f"udpout:127.0.0.1:{port}", own_origin=True,
                 extra_args=("--stats-json", str(stats))), clock)
-            per = SimSupervisor(FleetLaunch(4, PER_FIRST, grid(4.0), 4), clock)
+            per = SimSupervisor(FleetLaunch(4, per_first, grid(4.0), 4), clock)
             sups.extend([shared, per])
             await asyncio.gather(shared.start_async(), per.start_async())
             assert await link.wait_for_vehicles(sysids=ids, timeout_s=15) == ids
@@ -121,22 +123,22 @@ def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tm
             assert link.stream.stats.refused == 0
 
             # The per-vehicle fleet's vehicle process is killed (SIGKILL: no goodbye); its
-            # four vehicles are lost within 3.5 s and commands to them time out.
+            # four vehicles are reported lost (3 s of silence, plus the check period and the
+            # stated scheduling slack) and commands to them time out.
             children = Path(f"/proc/{per.pid}/task/{per.pid}/children").read_text().split()
             assert len(children) == 1  # 4 vehicles batched in one process
             os.kill(int(children[0]), signal.SIGKILL)
             stopped_at = loop.time()
             while {e.sysid for e in events if isinstance(e, VehicleLost)} < set(per_ids):
-                assert loop.time() - stopped_at < 6.0, "loss not reported"
+                assert loop.time() - stopped_at <= LOSS_REPORTED_WITHIN_S, "loss not reported"
                 await asyncio.sleep(0.02)
-            assert loop.time() - stopped_at <= 3.5
             await asyncio.to_thread(per.stop)  # sim-fleet exits once a child died
             lost_at = {e.sysid: e.silence_s for e in events if isinstance(e, VehicleLost)}
-            assert all(3.0 <= lost_at[s] <= 3.5 for s in per_ids)
+            assert all(LOST_AFTER_S <= lost_at[s] <= LOSS_REPORTED_WITHIN_S for s in per_ids)
             assert not set(lost_at) & set(shared_ids)
             with pytest.raises(CommandTimeout):
                 await link.vehicle(per_ids[0]).arm()
-            restarted = SimSupervisor(FleetLaunch(4, PER_FIRST, grid(4.0), 4), clock)
+            restarted = SimSupervisor(FleetLaunch(4, per_first, grid(4.0), 4), clock)
             sups.append(restarted)
             await restarted.start_async()
             while {e.sysid for e in events if isinstance(e, VehicleBack)} < set(per_ids):
@@ -157,7 +159,7 @@ def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tm
         assert not sup.alive()
 
     counters = json.loads(stats.read_text())["vehicles"]
-    assert [c["instance"] for c in counters] == list(range(SHARED_FIRST, SHARED_FIRST + 4))
+    assert [c["instance"] for c in counters] == list(range(shared_first, shared_first + 4))
     for c in counters:  # nothing addressed to another vehicle arrived at this one
         assert c["ignored_other_system"] == 0
         assert c["setpoints"].get("ACCEPTED", 0) > 50

@@ -21,6 +21,7 @@ from gcs.commands.monitor import (
     render_table,
 )
 from gcs.errors import UserError
+from tests.gcs.link_testing import LOSS_REPORTED_WITHIN_S, LOST_AFTER_S
 
 BIN = Path(sys.executable).parent
 
@@ -65,9 +66,11 @@ def test_instances_ranges():
 
 
 @pytest.mark.integration
-def test_monitor_shows_a_real_vehicle_then_reports_it_lost():
-    mon = subprocess.Popen([str(BIN / "gcs"), "monitor", "--instances", "76", "--plain",
-                            "--period", "0.25"],
+def test_monitor_shows_a_real_vehicle_then_reports_it_lost(instances):
+    instance = instances.take(1)  # its default ports: this run's own
+    period_s = 0.25
+    mon = subprocess.Popen([str(BIN / "gcs"), "monitor", "--instances", str(instance), "--plain",
+                            "--period", str(period_s)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sim = None
     lines: list[str] = []
@@ -83,16 +86,19 @@ def test_monitor_shows_a_real_vehicle_then_reports_it_lost():
         raise AssertionError("monitor output: " + "".join(lines)[-1500:])
 
     def vehicle_row(line):
-        return line.split()[:1] == ["77"]
+        return line.split()[:1] == [str(instance + 1)]
 
     try:
         read_until(lambda line: line.startswith("gcs monitor"), 20)  # listening now
-        sim = subprocess.Popen([str(BIN / "sim-vehicle"), "--instance", "76", "--home-ned",
+        sim = subprocess.Popen([str(BIN / "sim-vehicle"), "--instance", str(instance), "--home-ned",
                                 "1,2,0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         read_until(vehicle_row, 10)
         first = read_until(vehicle_row, 5)  # a second row: the rate has a window behind it
         sim.send_signal(signal.SIGKILL)
-        last = read_until(lambda line: vehicle_row(line) and line.split()[-1] == "LOST", 6)
+        # Lost after 3 s of silence (+ check period + stated slack); a row every period.
+        lost_by_s = LOSS_REPORTED_WITHIN_S + period_s
+        last = read_until(lambda line: vehicle_row(line) and line.split()[-1] == "LOST",
+                          lost_by_s)
     finally:
         for p in (sim, mon):
             if p is not None and p.poll() is None:
@@ -102,5 +108,6 @@ def test_monitor_shows_a_real_vehicle_then_reports_it_lost():
     assert [float(v) for v in first[5:8]] == pytest.approx([1.0, 2.0, 0.0], abs=0.05)
     assert float(first[8]) > 10.0  # messages per second
     assert first[-1] == "ok"
-    assert 3.0 <= float(last[-2].rstrip("s")) < 4.0  # lost after 3 s of silence
+    silent_s = float(last[-2].rstrip("s"))  # printed to 0.1 s
+    assert LOST_AFTER_S <= silent_s <= lost_by_s + 0.05
     assert "\x1b[" not in "".join(lines)  # --plain: no escapes

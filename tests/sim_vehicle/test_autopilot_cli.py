@@ -63,14 +63,15 @@ def test_csv_layout_and_plan(tmp_path):
 
 
 
-def test_nice_lowers_the_vehicle_process_priority():
+def test_nice_lowers_the_vehicle_process_priority(instances):
     import json
     import os
     import subprocess
     import sys
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sim_vehicle.cli", "--nice", "7", "--instance", "61",
+        [sys.executable, "-m", "sim_vehicle.cli", "--nice", "7", "--instance",
+         str(instances.take(1)),
          "--run-for", "20"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         ready = json.loads(proc.stdout.readline())
@@ -84,12 +85,13 @@ def test_nice_lowers_the_vehicle_process_priority():
         proc.wait(10)
 
 
-def test_stats_json_path_names_the_instance(tmp_path):
+def test_stats_json_path_names_the_instance(tmp_path, instances):
     import json
 
-    assert vehicle_main(["--instance", "63", "--count", "2", "--run-for", "0.4",
+    first = instances.take(2)
+    assert vehicle_main(["--instance", str(first), "--count", "2", "--run-for", "0.4",
                          "--stats-json", str(tmp_path / "sim-{instance}.json")]) == 0
-    report = json.loads((tmp_path / "sim-63.json").read_text())
+    report = json.loads((tmp_path / f"sim-{first}.json").read_text())
     assert report["loop"]["vehicles"] == 2
     assert report["loop"]["ticks"] > 0
     assert "behind_p99_s" in report["loop"]

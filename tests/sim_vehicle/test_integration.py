@@ -25,11 +25,13 @@ from sim_integration_helpers import (
     OFFBOARD,
     POSCTL,
     REJECTED,
+    assert_mean_interval,
     connect,
     custom_mode,
     mavlink,
     near,
     offboard_hover,
+    stamps_of,
     stream,
 )
 
@@ -48,14 +50,16 @@ def test_heartbeat_content_and_rate(vehicle, client):
     assert not hb.base_mode & ARMED
     assert hb.custom_mode == HOLD
     assert hb.system_status == mavlink.MAV_STATE_STANDBY
-    t0 = time.monotonic()
-    beats = sum(c.heartbeat(timeout=1.5) is not None for _ in range(3))
-    assert beats == 3
-    assert 1.5 < time.monotonic() - t0 < 4.0  # ~1 Hz
-    a = c.position(sysid)
-    time.sleep(1.0)
-    b = c.position(sysid)
-    assert 0.8 < (b.time_boot_ms - a.time_boot_ms) / 1000.0 < 1.4  # simulated time = real time
+    # 1 Hz of simulated time, from the simulation's stamps (not the client's wall clock).
+    got = stamps_of(c, "HEARTBEAT", 6, timeout=10.0)
+    assert_mean_interval(got, 1.0, stamp_lag=True)
+    # Simulated time runs at wall time (speedup 1): between the first and the last LPN the
+    # stamps advance as the wall clock, up to how late the sim ticked (one LPN gap) and the
+    # client read (0.25 s of slack; event-loop stalls of at most 0.018 s measured at load 7).
+    sim_s = got.lpn_sim_s[-1] - got.lpn_sim_s[0]
+    wall_s = got.lpn_wall_s[-1] - got.lpn_wall_s[0]
+    assert sim_s > 2.0
+    assert abs(sim_s - wall_s) <= got.lpn_max_gap_s + 0.25, (sim_s, wall_s)
 
 
 def test_arm_takeoff_offboard_fly_and_land_real_time(vehicle, client):
@@ -281,11 +285,9 @@ def test_commands_answer_truthfully(vehicle, client):
     # SET_MESSAGE_INTERVAL: ALTITUDE at 2 Hz of simulated time -> 4 Hz of wall time here.
     assert c.command(sysid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                      mavlink.MAVLINK_MSG_ID_ALTITUDE, 500_000) == ACCEPTED
-    c.recv("ALTITUDE", 1)
-    t0 = time.monotonic()
-    n = sum(c.recv("ALTITUDE", 1) is not None for _ in range(4))
-    assert n == 4
-    assert 0.6 < time.monotonic() - t0 < 1.6
+    c.recv("ALTITUDE", 1)  # the first at the new interval
+    got = stamps_of(c, "ALTITUDE", 11)  # its time_usec is simulated time
+    assert_mean_interval(got, 0.5)
     # Disarming in the air needs the force code; PX4 answers TEMPORARILY_REJECTED otherwise.
     assert c.command(sysid, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
     assert c.command(sysid, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN) == ACCEPTED

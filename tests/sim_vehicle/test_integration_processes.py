@@ -29,13 +29,16 @@ from sim_integration_helpers import (
 pytestmark = pytest.mark.integration
 
 
-def test_instances_12_and_52_use_their_own_ports(vehicle, client):
-    a = vehicle("--instance", "12")
-    b = vehicle("--instance", "52")
-    assert a.ready["vehicles"][0]["bind"] == "127.0.0.1:30012"
-    assert a.ready["vehicles"][0]["peers"] == ["127.0.0.1:20012"]
-    assert b.ready["vehicles"][0]["bind"] == "127.0.0.1:30052"
-    for port, sysid in ((20012, 13), (20052, 53)):
+def test_instances_above_9_use_their_own_swarm_ports(vehicle, client, instances):
+    # docs/sim_vehicle.md: instance i ≥ 10 binds 30000+i, sends to 20000+i, sysid i+1.
+    # Two instances of this run's block (their default ports are this run's alone).
+    ia, ib = instances.take(1), instances.take(1)
+    a = vehicle("--instance", str(ia))
+    b = vehicle("--instance", str(ib))
+    assert a.ready["vehicles"][0]["bind"] == f"127.0.0.1:{30000 + ia}"
+    assert a.ready["vehicles"][0]["peers"] == [f"127.0.0.1:{20000 + ia}"]
+    assert b.ready["vehicles"][0]["bind"] == f"127.0.0.1:{30000 + ib}"
+    for port, sysid in ((20000 + ia, ia + 1), (20000 + ib, ib + 1)):
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250)
         try:
             beats = [conn.recv_match(type="HEARTBEAT", blocking=True, timeout=3) for _ in range(2)]

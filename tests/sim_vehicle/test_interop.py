@@ -16,7 +16,6 @@ import os
 import re
 import selectors
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -25,14 +24,6 @@ from pathlib import Path
 import pytest
 
 pytestmark = pytest.mark.integration
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 async def _first(gen, pred, timeout: float):
@@ -101,8 +92,8 @@ async def _mavsdk_flight(port: int) -> dict:
     return seen
 
 
-def test_mavsdk_flies_the_vehicle(vehicle):
-    port = _free_udp_port()
+def test_mavsdk_flies_the_vehicle(vehicle, free_udp_port):
+    port = free_udp_port()
     vehicle("--bind-port", "0", "--peer-port", str(port))
     seen = asyncio.run(asyncio.wait_for(_mavsdk_flight(port), 60.0))
     assert seen["sysid"] == 1
@@ -152,8 +143,8 @@ class _Console:
                 self.lines += done
 
 
-def test_mavproxy_reads_mode_and_arm_state(vehicle, spawn, tmp_path: Path):
-    port, out_port = _free_udp_port(), _free_udp_port()
+def test_mavproxy_reads_mode_and_arm_state(vehicle, spawn, free_udp_port, tmp_path: Path):
+    port, out_port = free_udp_port(), free_udp_port()
     vehicle("--bind-port", "0", "--peer-port", str(port))
     mavproxy = Path(sys.executable).with_name("mavproxy.py")
     proc = spawn([str(mavproxy), f"--master=udpin:127.0.0.1:{port}",
