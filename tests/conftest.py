@@ -47,10 +47,12 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.enviro
                                                                else "dev"))
 
 
-# The swarm port scheme of docs/sim_vehicle.md (instances ≥ 10), sysid = instance + 1 ≤ 250.
+# The swarm port scheme of docs/sim_vehicle.md (instances ≥ 10), sysid = instance + 1 ≤ 254.
+# From 27: the shipped scenarios fly instances 0..26 (tud27), so a demo beside a test run
+# keeps its ports.
 SWARM_BIND_BASE, SWARM_PEER_BASE = 30000, 20000
-FIRST_INSTANCE, LAST_INSTANCE = 10, 249
-BLOCK_SIZE = 48  # a run binds 44 instances' default ports (see the ``instances`` users)
+FIRST_INSTANCE, LAST_INSTANCE = 27, 253
+BLOCK_SIZE = 45  # a run binds 44 instances' default ports (see the ``instances`` users)
 # Blocks tried first: above the fixed instances (≤ 105) older checkouts of the suite use.
 BLOCK_ORDER = (2, 3, 4, 0, 1)
 

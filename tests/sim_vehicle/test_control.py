@@ -101,6 +101,8 @@ def test_velocity_tilt_and_motor_limits_hold():
     bank.set_target(2, Target(acc_ned_m_s2=np.array([80.0, 0.0, -80.0])))
     rec = _record(bank, 4.0, fields=("vel_ned_m_s",))
     speed_xy = np.linalg.norm(rec["vel_ned_m_s"][:, :, :2], axis=2)
+    # The velocity loop limits the setpoint, not the state: the flown speed overshoots it
+    # (measured 4.100 m/s, 2.5 %), the tilt reaches its limit from below (measured 14.98°).
     assert speed_xy[:, 0].max() <= 4.0 * 1.03
     assert speed_xy[:, 0].max() > 3.8  # it does fly at the limit
     assert rec["tilt"][:, 1].max() <= math.radians(15.0) + math.radians(1.0)
@@ -108,7 +110,10 @@ def test_velocity_tilt_and_motor_limits_hold():
     omega = rec["omega"]
     assert omega.min() >= PARAMS.omega_min_rad_s - 1e-9
     assert omega.max() <= PARAMS.omega_max_rad_s + 1e-9
-    assert omega[:, 2].max() > 0.95 * PARAMS.omega_max_rad_s  # vehicle 2 is at the limit
+    # Vehicle 2 is at the limit: the collective thrust is capped at thrust_max_frac of all
+    # four motors at omega_max (headroom for attitude), so they spin at omega_max·√frac.
+    at_cap = PARAMS.omega_max_rad_s * math.sqrt(PARAMS.gains.thrust_max_frac)
+    assert omega[:, 2].max() == pytest.approx(at_cap, rel=1e-6)
     assert rec["tilt"][:, 2].max() <= PARAMS.limits.tilt_max_rad + math.radians(2.0)
 
 
