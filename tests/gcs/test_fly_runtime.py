@@ -63,7 +63,7 @@ def test_legs_keep_limits_end_together_and_hold_the_goal():
     assert np.abs(sampled - exact).max() < 1e-3
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40)
 @given(st.lists(st.tuples(*[st.floats(-10, 10)] * 6), min_size=2, max_size=5))
 def test_in_step_legs_differences_move_on_straight_segments(pairs):
     starts = {k: np.array(p[:3]) for k, p in enumerate(pairs)}
@@ -106,7 +106,7 @@ def test_landing_spots_below_when_free_and_stacked_vehicles_spread():
     assert np.hypot(*spots[0][:2]) == pytest.approx(SEP.horizontal_m + SPOT_MARGIN_M)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-6, -1)),
                 min_size=1, max_size=12))
 def test_landing_spots_are_pairwise_separated_and_move_only_when_needed(points):

@@ -55,7 +55,7 @@ def test_type_mask_constants_match_the_mavlink_definition():
     assert codec.IGNORE_POSITION | codec.IGNORE_VELOCITY | codec.IGNORE_ACCELERATION == 511
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(p=vec, v=vec, a=vec, yaw=st.floats(-3.1, 3.1), t_ms=st.integers(0, 2**32 - 1))
 def test_setpoint_round_trip(p, v, a, yaw, t_ms):
     sp = Setpoint(0.0, p, v, a, yaw)

@@ -141,6 +141,8 @@ def test_segment_conflict_matches_dense_sampling():
     assert np.mean(got != sampled) < 0.005
 
 
+# deadline=None: the first example JIT-compiles numba kernels (heuristic BFS, move check) when
+# their cache is cold: 4.7 s measured; the others plan up to 6 vehicles in 0.3-0.7 s each.
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10_000), n=st.integers(3, 6))
 def test_planned_paths_are_separated_in_continuous_time(seed, n):
