@@ -6,25 +6,32 @@ and its tlog.
 No-collision criterion asserted (flown telemetry, every pair, every 50 ms sample):
 * physical: ``min_contact_ratio ≥ 1`` — horizontally ≥ 2 × vehicle radius (0.5 m, rotors do
   not touch) or, closer than that, ≥ vertical_m (1.5 m) apart (downwash); strict, no tolerance;
-* the separation spec: ``min_separation_ratio ≥ 0.95`` — the planner's 0.8 m / 1.5 m rule with
-  a stated 5 % tolerance (4 cm horizontally) for tracking error;
+* the separation spec: ``min_separation_ratio ≥ 1.0`` — the planner's 0.8 m / 1.5 m rule, no
+  tolerance (hello4 flies at about 1.22; test_fly_cli asserts the same on the same path);
 * clearance ≥ vehicle radius from every static obstacle, and from every moving obstacle at
   the sample's time on the mission clock.
 
-Budget: < 90 s (about 45 s of real-time flight plus start-up).
+Budget: < 70 s (the mission's 40 s of real-time flight plus start-up; test_fly_cli's bounds).
 """
 
 import pytest
 
-from tests.gcs.test_fly_cli import check_hello4_flown, fly_with_tlog, pid_gone, scenario_copy
+from tests.gcs.test_fly_cli import (
+    MISSION_WALL_S,
+    STARTUP_WALL_S,
+    check_hello4_flown,
+    fly_with_tlog,
+    pid_gone,
+    scenario_copy,
+)
 
 pytestmark = pytest.mark.integration
 
 SLOT_TOL_M = 0.3
 
 
-def test_hello4_planned_mission_through_workers_end_to_end(tmp_path):
-    path = scenario_copy(tmp_path, 80)
+def test_hello4_planned_mission_through_workers_end_to_end(tmp_path, instances):
+    path = scenario_copy(tmp_path, instances.take(4))
     tlog = tmp_path / "demo.tlog"
     summary, wall = fly_with_tlog(path, tlog, timeout_s=150, stderr_tail=3000)
     assert summary["status"] == "ok"
@@ -36,7 +43,7 @@ def test_hello4_planned_mission_through_workers_end_to_end(tmp_path):
     flight = planned["flight"]
     assert flight["samples"] > 400  # 20 Hz over the whole flight
     assert flight["min_contact_ratio"] >= 1.0
-    assert flight["min_separation_ratio"] >= 0.95
+    assert flight["min_separation_ratio"] >= 1.0
     radius = 0.25
     assert flight["min_static_clearance_m"] >= radius
     assert flight["min_moving_clearance_m"] >= radius
@@ -47,7 +54,8 @@ def test_hello4_planned_mission_through_workers_end_to_end(tmp_path):
     assert all(s["event"] == "stopped" for s in stats)
     assert sum(s["fallbacks"] for s in stats) <= 0.05 * sum(s["plans"] for s in stats)
     assert all(pid_gone(p) for p in [summary["sim_pid"], *planned["worker_pids"]])
-    assert wall < 90
+    assert sum(p["wall_s"] for p in summary["phases"]) < MISSION_WALL_S
+    assert wall < MISSION_WALL_S + STARTUP_WALL_S
 
     # Every vehicle reached its slot and its waypoint (fixed assignment: vehicle k → k),
     # landed below the waypoint set and is disarmed — from the tlog's telemetry.

@@ -63,7 +63,7 @@ def test_legs_keep_limits_end_together_and_hold_the_goal():
     assert np.abs(sampled - exact).max() < 1e-3
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40)
 @given(st.lists(st.tuples(*[st.floats(-10, 10)] * 6), min_size=2, max_size=5))
 def test_in_step_legs_differences_move_on_straight_segments(pairs):
     starts = {k: np.array(p[:3]) for k, p in enumerate(pairs)}
@@ -106,7 +106,7 @@ def test_landing_spots_below_when_free_and_stacked_vehicles_spread():
     assert np.hypot(*spots[0][:2]) == pytest.approx(SEP.horizontal_m + SPOT_MARGIN_M)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-6, -1)),
                 min_size=1, max_size=12))
 def test_landing_spots_are_pairwise_separated_and_move_only_when_needed(points):
@@ -134,18 +134,21 @@ def test_ctrl_c_latch_holds_then_lands_then_ignores():
 
 
 @pytest.mark.integration
-def test_supervisor_reports_a_fleet_that_cannot_start_in_one_line_and_leaves_nothing():
+def test_supervisor_reports_a_fleet_that_cannot_start_in_one_line_and_leaves_nothing(
+        instances):
     import socket
 
     from gcs.clock import SharedClock
     from gcs.runtime.supervisor import FleetLaunch, SimStartError, SimSupervisor
 
+    first = instances.take(2)
+    taken = 30000 + first + 1  # the second vehicle's bind port (docs/sim_vehicle.md, i > 9)
     blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    blocker.bind(("127.0.0.1", 30105))  # instance 105's bind port (30000 + i above 9)
-    sup = SimSupervisor(FleetLaunch(2, 104, np.array([[0.0, 0, 0], [0, 2, 0]]), 2),
+    blocker.bind(("127.0.0.1", taken))
+    sup = SimSupervisor(FleetLaunch(2, first, np.array([[0.0, 0, 0], [0, 2, 0]]), 2),
                         SharedClock())
     try:
-        with pytest.raises(SimStartError, match=r"30105 .* already in use") as err:
+        with pytest.raises(SimStartError, match=rf"{taken} .* already in use") as err:
             sup.start(timeout_s=20)
         assert "\n" not in str(err.value)
         assert not sup.alive()  # stopped, nothing left running
@@ -161,8 +164,16 @@ def test_sim_processes_are_the_fewest_that_fit_and_evenly_filled(count, most):
     processes = -(-count // per)
     assert per <= most
     assert processes == -(-count // most)  # no more processes than needed
+    # Evenly filled: ``per`` is the least that fits count into that many processes, so every
+    # process but the last is full and the last one is short by fewer than `processes`.
+    assert per * processes >= count > (per - 1) * processes
     sizes = [min(per, count - k * per) for k in range(processes)]
     assert sum(sizes) == count
-    assert max(sizes) - min(sizes) <= processes  # even: the last is not a remainder of 2
-    assert balanced_per_process(27) == 14
-    assert balanced_per_process(100) == 25
+    assert min(sizes) >= 1
+    assert max(sizes) - min(sizes) < processes  # 27 → 14 + 13, not 25 + 2
+
+
+def test_sim_processes_balanced_examples():
+    assert [balanced_per_process(n) for n in (1, 25, 26, 27, 50, 51, 100)] == [
+        1, 25, 13, 14, 25, 17, 25]
+    assert balanced_per_process(10, 4) == 4  # 4 + 4 + 2: three processes either way

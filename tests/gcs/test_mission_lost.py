@@ -17,22 +17,29 @@ import os
 import re
 import signal
 import subprocess
+import time
 
 import pytest
 
 from gcs.config import load_scenario
-from tests.gcs.test_fly_cli import GCS, StderrLines, _children, pid_gone, read_tlog, scenario_copy
+from tests.gcs.link_testing import LOSS_REPORTED_WITHIN_S, LOST_AFTER_S
+from tests.gcs.test_fly_cli import (
+    GCS,
+    STDERR_POLL_S,
+    StderrLines,
+    _children,
+    pid_gone,
+    read_tlog,
+    scenario_copy,
+)
 
 pytestmark = pytest.mark.integration
-
-LOST_AFTER_S = 3.0  # the link's liveness timeout (NetworkConfig.lost_after_s)
-# How long to wait for the "lost" line after the freeze: the timeout, plus the link's check
-# period (0.1 s), plus scheduling slack on a loaded 2-core machine (stated, not measured).
-LOST_WAIT_S = LOST_AFTER_S + 5.0
 
 
 def _fly_and_freeze(tmp_path, first_instance: int, extra_toml: str = "",
                     frozen_s: float = 0.0):
+    """hello4, one vehicle per process; one process frozen in the formation leg. The loss is
+    reported within the link's timeout + its check period + the stated slack (link_testing)."""
     path = scenario_copy(tmp_path, first_instance)
     if extra_toml:
         text = path.read_text().replace("[mission]\n", f"[mission]\n{extra_toml}\n")
@@ -50,7 +57,11 @@ def _fly_and_freeze(tmp_path, first_instance: int, extra_toml: str = "",
         stderr.wait_for(r"phase 1: formation", 60)
         frozen = min(_children(sim_pid))  # one vehicle process of our fleet: it goes silent
         os.kill(frozen, signal.SIGSTOP)
-        lost_line = stderr.wait_for(r"vehicle \d+ lost \(", LOST_WAIT_S)
+        t_stop = time.monotonic()
+        lost_line = stderr.wait_for(r"vehicle \d+ lost \(", LOSS_REPORTED_WITHIN_S)
+        assert time.monotonic() - t_stop <= LOSS_REPORTED_WITHIN_S + STDERR_POLL_S
+        silent_s = float(re.search(r"lost \((\d+\.\d) s silent\)", lost_line).group(1))
+        assert LOST_AFTER_S <= silent_s <= LOSS_REPORTED_WITHIN_S + 0.05  # printed to 0.1 s
         if frozen_s:
             stderr.wait_for(r"phase 2: waypoints", 60)  # the others fly on meanwhile
         os.kill(frozen, signal.SIGCONT)
@@ -68,8 +79,9 @@ def _fly_and_freeze(tmp_path, first_instance: int, extra_toml: str = "",
 
 
 def test_a_lost_vehicle_leaves_the_mission_the_others_complete_and_it_lands_when_heard(
-        tmp_path):
-    path, tlog, rc, summary, lost, stderr = _fly_and_freeze(tmp_path, 100, frozen_s=1.0)
+        tmp_path, instances):
+    path, tlog, rc, summary, lost, stderr = _fly_and_freeze(tmp_path, instances.take(4),
+                                                            frozen_s=1.0)
     assert rc == 5, stderr.text()[-2000:]
     assert summary["status"] == "vehicle_lost"
     assert summary["problems"][0].startswith(f"vehicle_lost: vehicle {lost} lost")
@@ -95,9 +107,9 @@ def test_a_lost_vehicle_leaves_the_mission_the_others_complete_and_it_lands_when
     assert on_disk["phase"] == "done"
 
 
-def test_land_all_policy_stops_the_mission_and_the_others_land(tmp_path):
+def test_land_all_policy_stops_the_mission_and_the_others_land(tmp_path, instances):
     path, tlog, rc, summary, lost, stderr = _fly_and_freeze(
-        tmp_path, 104, extra_toml='on_vehicle_lost = "land_all"')
+        tmp_path, instances.take(4), extra_toml='on_vehicle_lost = "land_all"')
     assert rc == 5, stderr.text()[-2000:]
     assert summary["status"] == "vehicle_lost"
     assert f"vehicle {lost} lost" in summary["error"]

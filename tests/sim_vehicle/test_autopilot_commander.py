@@ -214,19 +214,22 @@ def test_gcs_link_loss_hold_clears_when_the_gcs_is_heard_again():
     # PX4 Failsafe::fromNavDllOrRclActParam: Hold keeps the default WhenConditionClears.
     c = make()
     c.params.set("NAV_DLL_ACT", 1)  # Hold
+    assert c.params.get("COM_DL_LOSS_T") == 10.0
     assert c.request_arm(0.0) == REJECTED  # no GCS seen
     c.on_gcs_heartbeat(0.0)
-    fly_offboard(c)
-    c.on_setpoint(setpoint(), 10.0)
-    c.update(10.0, snap((0, 0, -3), landed=False, armed=True), 1.0)  # 10 s: not yet lost
-    assert c.nav_state is NavState.OFFBOARD
-    c.on_setpoint(setpoint(), 10.05)
-    c.update(10.05, snap((0, 0, -3), landed=False, armed=True), 1.0)  # > COM_DL_LOSS_T 10 s
+    t_air = fly_offboard(c)
+    flying = snap((0, 0, -3), landed=False, armed=True)
+    for t in (t_air, 5.0, 9.9, 10.0):  # fresh setpoints, last GCS HEARTBEAT at 0: not > 10 s yet
+        c.on_setpoint(setpoint(), t)
+        c.update(t, flying, 1.0)
+        assert (c.nav_state, c.failsafe) == (NavState.OFFBOARD, Failsafe.NONE), t
+    c.on_setpoint(setpoint(), 10.1)
+    c.update(10.1, flying, 1.0)  # 10.1 s > COM_DL_LOSS_T
     assert c.nav_state is NavState.AUTO_LOITER
     assert c.failsafe is Failsafe.GCS_LINK_LOSS
     c.on_gcs_heartbeat(11.5)
     c.on_setpoint(setpoint(), 11.5)
-    c.update(11.5, snap((0, 0, -3), landed=False, armed=True), 1.0)
+    c.update(11.5, flying, 1.0)
     assert c.nav_state is NavState.OFFBOARD  # the user's mode resumes by itself
     assert c.failsafe is Failsafe.NONE
 
@@ -238,16 +241,17 @@ def test_gcs_link_loss_return_or_land_is_latched_until_mode_change(action, mode)
     c.params.set("NAV_DLL_ACT", action)
     c.on_gcs_heartbeat(0.0)
     fly_offboard(c)
+    flying = snap((0, 0, -3), landed=False, armed=True)
     c.on_setpoint(setpoint(), 11.0)
-    c.update(11.0, snap((0, 0, -3), landed=False, armed=True), 1.0)
+    c.update(11.0, flying, 1.0)
     assert c.nav_state is mode
     assert c.failsafe is Failsafe.GCS_LINK_LOSS
     c.on_gcs_heartbeat(11.5)
     c.on_setpoint(setpoint(), 11.5)
-    c.update(11.5, snap((0, 0, -3), landed=False, armed=True), 1.0)
+    c.update(11.5, flying, 1.0)
     assert c.nav_state is mode  # stays until the user changes the mode
     assert c.request_mode(NavState.OFFBOARD, 11.6) == ACCEPTED
-    c.update(11.7, snap((0, 0, -3), landed=False, armed=True), 1.0)
+    c.update(11.7, flying, 1.0)
     assert c.nav_state is NavState.OFFBOARD
     assert c.failsafe is Failsafe.NONE
 
@@ -277,6 +281,17 @@ def test_offboard_loss_holds_then_link_loss_lands_then_disarms_after_com_disarm_
     c.update(22.0, ground, 1.0)
     assert not c.armed
     assert "Disarmed by landing" in texts(c)
+
+
+def test_gcs_link_loss_with_nav_dll_act_0_does_nothing():
+    c = make()
+    assert c.params.get("NAV_DLL_ACT") == 0  # PX4's default: disabled
+    c.on_gcs_heartbeat(0.0)
+    t_air = fly_offboard(c)
+    for t in (t_air, 10.1, 30.0):
+        c.on_setpoint(setpoint(), t)
+        c.update(t, snap((0, 0, -3), landed=False, armed=True), 1.0)
+        assert (c.nav_state, c.failsafe) == (NavState.OFFBOARD, Failsafe.NONE), t
 
 
 def test_home_is_set_at_arming():
