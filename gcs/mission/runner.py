@@ -217,6 +217,8 @@ class Flight:
         self.mission.on_phase = lambda _phase: self._write("mission")
         if self.options.safety:
             self._start_safety(link, sysids)
+            if isinstance(self.mission, PlannedMission):  # the governor pauses on it
+                self.mission.safety_active = lambda: self.safety.active
         self._flying = True
         task = asyncio.ensure_future(self.mission.run())
         self._step = task

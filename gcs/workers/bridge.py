@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from gcs.bus import SwarmBus, VehicleTrajectory
+from gcs.bus.subscription import BusClosedError
 from gcs.model.trajectory import Setpoint, Trajectory
 from gcs.workers.plan_file import shifted
 
@@ -326,5 +327,9 @@ class Bridge:
     async def _run(self) -> None:
         wall = self.link.clock.wall_seconds(self.period_s)
         while True:
-            self.publish_states()
+            try:
+                self.publish_states()
+            except BusClosedError:  # the mission is ending (the bus closes before the task)
+                log.info("bridge: the bus is closed; no more states")
+                return
             await asyncio.sleep(wall)

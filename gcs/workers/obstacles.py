@@ -13,6 +13,8 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Callable
 
+import numpy as np
+
 from gcs.bus import SwarmBus
 from gcs.clock import SharedClock
 from gcs.model.obstacle import ObstacleState
@@ -43,12 +45,19 @@ class ObstaclePublisher(PeriodicTask):
         self.extra = extra  # more obstacles observed at shared time t (e.g. lost vehicles)
         self.period_s = period_s
         self.offset_s = 0.0
+        self.hold_at_s: float | None = None  # paused at this shared time (the governor)
         self.published = 0
 
     def publish_once(self) -> None:
         t = self.clock.now_s()
         for o in self.obstacles:
-            self.bus.publish_obstacle(observe(o, t, self.offset_s))
+            if self.hold_at_s is None:
+                state = observe(o, t, self.offset_s)
+            else:  # the mission clock is paused: plan time stands still, so do they
+                held = observe(o, self.hold_at_s, self.offset_s)
+                state = ObstacleState(held.name, t, held.pos_ned_m, np.zeros(3), held.radius_m,
+                                      held.height_m)
+            self.bus.publish_obstacle(state)
             self.published += 1
         for state in self.extra(t) if self.extra is not None else ():
             self.bus.publish_obstacle(state)

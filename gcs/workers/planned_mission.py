@@ -55,6 +55,7 @@ from gcs.runtime.takeoff import take_off
 from gcs.runtime.waypoints import WaypointMission
 from gcs.workers.bridge import Bridge, Source
 from gcs.workers.failover import WorkerSupervisor  # FAILOVER (h-failover)
+from gcs.workers.governor import Governor, GovernorParams
 from gcs.workers.mission_clock import MissionClockBeacon
 from gcs.workers.obstacles import ObstaclePublisher
 from gcs.workers.plan_file import save_references, shifted, window
@@ -67,6 +68,8 @@ log = logging.getLogger(__name__)
 
 LEAD_S = 1.0  # shared seconds between handing out the offset and the mission clock's τ₀
 SLACK_WALL_S = 15.0
+MAX_PAUSE_S = 30.0  # shared seconds the governor may hold the mission clock before aborting
+PAUSE_POLL_S = 0.1  # shared seconds between looks at the (pausable) mission clock
 DEFAULT_WORKERS = 2
 DEFAULT_RATE_HZ = 10.0
 
@@ -119,6 +122,9 @@ class PlannedMission:
         self.plan = plan
         self.result = PlannedResult()
         self.on_phase: Callable[[PlannedPhase], None] | None = None  # after each phase
+        self.safety_active: Callable[[], bool] = lambda: False  # the mission layer's supervisor
+        self.governor: Governor | None = None
+        self.governor_params = GovernorParams()
         self.report: dict = {}
         self.offset_s = math.nan
         p = scenario.planning
@@ -164,6 +170,9 @@ class PlannedMission:
                 finally:
                     # Never stop a pool while it is still starting (Ctrl-C in the takeoff).
                     await asyncio.gather(starting, return_exceptions=True)
+                    if self.governor is not None:
+                        await self.governor.stop()
+                        self.report["governor"] = self.governor.summary()
                     await self._supervisor.stop()  # FAILOVER: before the pool stops
                     self.report["failovers"] = pool.failovers  # FAILOVER
                     self.report["worker_supervisor"] = self._supervisor.summary()  # FAILOVER
@@ -218,6 +227,9 @@ class PlannedMission:
         self.members.on_lost(lambda lost: bridge.drop(lost.sysid))
         obstacles.offset_s = self.offset_s
         obstacles.start()
+        self._epoch = 1
+        self.governor = self._governor(bridge, obstacles, beacon)
+        self.governor.start()
         if workers_up:
             try:
                 await asyncio.to_thread(pool.begin)
@@ -237,6 +249,8 @@ class PlannedMission:
             self._phase_done(PlannedPhase(leg.kind, leg.target, time.monotonic() - start, error))
         start = time.monotonic()
         await self._until(tau_end)
+        await self.governor.stop()
+        self.report["governor"] = self.governor.summary()
         bridge.release()
         k_land, land = next(((k, p) for k, p in enumerate(sc.mission.phases)
                              if p.kind is PhaseKind.LAND), (-1, None))
@@ -257,11 +271,53 @@ class PlannedMission:
             self.on_phase(phase)
 
     async def _until(self, tau_s: float) -> None:
-        """Sleep until plan time ``tau_s`` on the mission clock."""
+        """Sleep until plan time ``tau_s`` on the mission clock (which the governor may pause:
+        the offset grows by each pause; a pause longer than MAX_PAUSE_S aborts)."""
         clock = self.link.clock
-        delay = clock.monotonic_at(tau_s + self.offset_s) - time.monotonic()
-        if delay > 0:
-            await asyncio.sleep(delay)
+        while True:
+            governor = self.governor
+            if governor is not None and governor.paused:
+                paused_s = clock.now_s() - governor.pauses[-1].t_s
+                if paused_s > MAX_PAUSE_S:
+                    raise PlannedMissionError(
+                        f"{self.scenario.path}: the mission clock has been paused for "
+                        f"{paused_s:.0f} s ({governor.pauses[-1].reason}); giving up")
+                await asyncio.sleep(clock.wall_seconds(PAUSE_POLL_S))
+                continue
+            delay = clock.monotonic_at(tau_s + self.offset_s) - time.monotonic()
+            if delay <= 0:
+                return
+            await asyncio.sleep(min(delay, clock.wall_seconds(PAUSE_POLL_S)))
+
+    def _governor(self, bridge: Bridge, obstacles: ObstaclePublisher,
+                  beacon: MissionClockBeacon) -> Governor:
+        """The time governor on this mission: tracking lag of every active vehicle against
+        the point it is told to be at; pause = hold; resume = the clock shifted by the pause."""
+        link = self.link
+
+        def lags(t_s: float) -> dict[int, float]:
+            out = {}
+            for s in self.members.active:
+                guided, snap = bridge.guided.get(s), link.telemetry.snapshot(s)
+                if guided is None or snap is None or not snap.has_position:
+                    continue
+                here = snap.pos_ned_m + snap.vel_ned_m_s * max(0.0, t_s - snap.t_s)
+                out[s] = float(np.linalg.norm(here - guided.position_at(t_s)))
+            return out
+
+        def freeze(t_s: float) -> None:
+            bridge.fleet.freeze(t_s)
+            obstacles.hold_at_s = t_s
+
+        def resume(paused_s: float) -> None:
+            self.offset_s += paused_s
+            self._epoch += 1
+            beacon.start(MissionClock(self.offset_s, epoch=self._epoch))
+            obstacles.offset_s, obstacles.hold_at_s = self.offset_s, None
+            bridge.fleet.thaw(paused_s)
+
+        return Governor(link.clock, lags, self.safety_active, freeze, resume,
+                        self.governor_params)
 
     def _lost_obstacles(self, t_s: float) -> list[ObstacleState]:
         """The lost vehicles as the solids the workers keep clear of (growing with drift)."""
