@@ -2,6 +2,7 @@
 the bridge's pause (every vehicle holds the point it was told to be at; on resume the plan is
 shifted by the pause and the old-clock local trajectories are dropped)."""
 
+import itertools
 import math
 
 import numpy as np
@@ -49,7 +50,7 @@ def test_pause_and_resume_follow_the_rule(steps):
     assert got == oracle(samples)
     # never two pauses without a resume between them, and a resume only after a pause
     seq = [a for a in got if a != "none"]
-    assert all(a != b for a, b in zip(seq, seq[1:], strict=False))
+    assert all(a != b for a, b in itertools.pairwise(seq))
     assert not seq or seq[0] == "pause"
 
 
