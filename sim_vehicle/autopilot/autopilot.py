@@ -4,10 +4,15 @@ Transport-free: received messages come in with the sender's address, and everyth
 is queued in ``outbox`` as (frame bytes, address or None = every peer); the endpoint moves the
 bytes. Messages addressed to another system are ignored (PX4 would answer a COMMAND for
 another system with FAILED; in a swarm that shares ports that would confuse ground stations).
+
+Each message is handled under its own guard: a handler that raises (a value no check foresaw)
+is logged in one line and counted (``Counters.handler_errors``), a command gets a FAILED
+COMMAND_ACK, and the process flies on — one datagram never ends every vehicle it runs.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import Counter
 from collections.abc import Callable
@@ -30,6 +35,8 @@ from sim_vehicle.params import AirframeParams
 
 M = mavlink
 Peer = tuple[str, int]
+log = logging.getLogger(__name__)
+_COMMANDS = (M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT)
 
 
 @dataclass(frozen=True)
@@ -58,6 +65,7 @@ class Counters:
     received: Counter = field(default_factory=Counter)  # by message type
     ignored_other_system: int = 0
     setpoints: Counter = field(default_factory=Counter)  # by SetpointStatus name
+    handler_errors: int = 0  # messages whose handler raised (logged, dropped)
 
 
 class Autopilot:
@@ -115,9 +123,21 @@ class Autopilot:
         kind = msg.get_type()
         self.counters.received[kind] += 1
         handler = self._dispatch.get(msg.get_msgId())
-        if handler is not None:
+        if handler is None:
+            return
+        try:
             handler(msg, sender, t_s)
-            self._flush_commander_texts()
+        except Exception as exc:  # one bad message must not end the process
+            self._handler_failed(msg, sender, exc)
+        self._flush_commander_texts()
+
+    def _handler_failed(self, msg: M.MAVLink_message, sender: Peer, exc: Exception) -> None:
+        """Log and count a handler's exception; a command is answered FAILED."""
+        self.counters.handler_errors += 1
+        log.warning("sysid %d: %s from %s:%d dropped: %s: %s", self.codec.sysid,
+                    msg.get_type(), sender[0], sender[1], type(exc).__name__, exc)
+        if msg.get_msgId() in _COMMANDS:
+            self._ack(msg.command, M.MAV_RESULT_FAILED, msg, sender)
 
     def _for_us(self, msg: M.MAVLink_message) -> bool:
         ok = (msg.target_system in (0, self.codec.sysid)

@@ -92,8 +92,15 @@ def apply_mode_decode(ap: Autopilot, decoded, t_s: float) -> int:
     return ap.commander.request_mode(decoded.nav_state, t_s)
 
 
+MAX_MESSAGE_ID = 0xFFFFFF  # MAVLink 2 message ids are 24-bit
+MAX_INTERVAL_MSG_ID = 0xFFFF  # MESSAGE_INTERVAL.message_id is a uint16
+
+
 def _message_id(value: float) -> int:
-    return int(value + 0.5) if math.isfinite(value) else -1
+    """PX4's ``(int)(param + 0.5f)``; -1 for NaN, infinities and ids MAVLink cannot carry."""
+    if not math.isfinite(value) or not -0.5 <= value < MAX_MESSAGE_ID + 0.5:
+        return -1
+    return int(value + 0.5)
 
 
 def _set_message_interval(ap: Autopilot, cmd: Command) -> int:
@@ -103,12 +110,14 @@ def _set_message_interval(ap: Autopilot, cmd: Command) -> int:
 
 def _get_message_interval(ap: Autopilot, cmd: Command) -> int:
     msg_id = _message_id(cmd.p(1))
+    if not 0 <= msg_id <= MAX_INTERVAL_MSG_ID:
+        return M.MAV_RESULT_DENIED  # no MESSAGE_INTERVAL can name it: nothing is sent
     if not ap.scheduler.can_stream(msg_id):
         interval_us = 0  # MESSAGE_INTERVAL: 0 = not available
     else:
         interval = ap.scheduler.interval_s(msg_id)
         interval_us = -1 if interval is None else round(interval * 1e6)
-    ap.send(ap.codec.mav.message_interval_encode(max(0, msg_id), interval_us), cmd.sender)
+    ap.send(ap.codec.mav.message_interval_encode(msg_id, interval_us), cmd.sender)
     return M.MAV_RESULT_ACCEPTED
 
 

@@ -24,6 +24,9 @@ import numpy as np
 from sim_vehicle.autopilot.parameters import ParamStore
 from sim_vehicle.core import Target, VehicleSnapshot
 
+RTL_ARRIVED_M = 1.0  # Return: horizontal distance to home at which it may land
+RTL_STOPPED_M_S = 0.5  # ... once its horizontal speed is below this
+
 
 class LandedPhase(enum.Enum):
     """What EXTENDED_SYS_STATE reports (besides on ground / in air)."""
@@ -197,7 +200,11 @@ class RtlTask(Task):
                 self._return = _Ramp(pos, goal, self.params.get("MPC_XY_CRUISE"), t_s)
             return Target(pos_ned_m=pos, vel_ned_m_s=vel, yaw_rad=self.yaw)
         pos, vel, reached = self._return.at(t_s)
-        if reached and np.linalg.norm(snap.pos_ned_m[:2] - self.home[:2]) < 1.0:
+        # Land once home is reached and the vehicle has stopped there (PX4 lands after the
+        # return point is reached): a vehicle still coasting past home would descend away
+        # from it (measured: 4.5 m past home at MPC_XY_CRUISE 5 m/s, descending 1 m there).
+        if (reached and np.linalg.norm(snap.pos_ned_m[:2] - self.home[:2]) < RTL_ARRIVED_M
+                and np.linalg.norm(snap.vel_ned_m_s[:2]) < RTL_STOPPED_M_S):
             self._land = LandTask(snap, self.ground_down, self.params, xy=self.home[:2])
         return Target(pos_ned_m=pos, vel_ned_m_s=vel, yaw_rad=self.yaw)
 

@@ -196,6 +196,7 @@ class VehicleHost:
                         "unknown_ids": pc.unknown_ids,
                         "dropped_partial_bytes": pc.dropped_partial_bytes,
                         "ignored_other_system": ap.counters.ignored_other_system,
+                        "handler_errors": ap.counters.handler_errors,
                         "setpoints": dict(ap.counters.setpoints), "send_errors": ep.send_errors})
         return out
 

@@ -2,7 +2,8 @@
 
 Default rates are PX4's ``mavlink start -m onboard`` (the API/offboard link,
 ``src/modules/mavlink/mavlink_main.cpp``) or ``-m normal`` (a GCS link); SET_MESSAGE_INTERVAL
-changes one (interval in µs; -1 stops it; 0 restores the default). A stream that falls behind
+changes one (interval in µs; -1 stops it; 0 restores the default; above 2³¹−1 µs, which
+MESSAGE_INTERVAL's int32 cannot report, it is refused). A stream that falls behind
 (the process was late) sends once and continues from now, it does not burst.
 
 The scheduler keeps the streams in a heap ordered by next due time, so a tick looks only at
@@ -64,6 +65,8 @@ DEFAULT_RATES_HZ: dict[LinkMode, dict[int, float]] = {
     },
 }
 
+INT32_MAX = 2**31 - 1  # MESSAGE_INTERVAL.interval_us is an int32
+
 # Message ids that can only be requested once (REQUEST_MESSAGE), never streamed.
 REQUEST_ONLY = frozenset({M.MAVLINK_MSG_ID_AUTOPILOT_VERSION})
 
@@ -88,8 +91,9 @@ class TelemetryScheduler:
 
     def set_interval_us(self, msg_id: int, interval_us: float, t_s: float) -> bool:
         """SET_MESSAGE_INTERVAL; False when the message cannot be streamed or the value is bad."""
-        if not self.can_stream(msg_id) or not math.isfinite(interval_us):
-            return False
+        if (not self.can_stream(msg_id) or not math.isfinite(interval_us)
+                or interval_us > INT32_MAX):
+            return False  # an interval MESSAGE_INTERVAL could not report is refused
         if interval_us < 0:
             interval = None
         elif interval_us == 0:
