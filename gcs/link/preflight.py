@@ -17,6 +17,9 @@ Three parts, the first two pure (unit-tested with injected values), the last on 
 - :func:`run_preflight`: on the link, for many vehicles at once: set the message intervals,
   read the parameters, and per the policy's :class:`PolicyAction` refuse
   (:class:`PreflightRefused`), warn, or set the wanted values (confirmed by PARAM_VALUE).
+  Under SET, a value the vehicle refuses, clamps outside the policy or never confirms stops
+  the mission too (:class:`PreflightSetFailed`, naming the parameter, the wanted and the
+  read-back value); a clamp that still meets the policy is kept, with a warning.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from enum import Enum
 from typing import TYPE_CHECKING
 
 from gcs.errors import UserError
-from gcs.link.commands import CommandError
+from gcs.link.commands import CommandError, ParamRejected
 from gcs.link.mavlink_env import mavlink
 from gcs.link.transport import parse_url
 
@@ -263,6 +266,31 @@ class PreflightRefused(UserError):  # noqa: N818 (reads as the outcome)
         self.findings = findings
 
 
+@dataclass(frozen=True)
+class SetFailure:
+    """A failsafe parameter ``--failsafe set`` could not bring within the policy."""
+
+    sysid: int
+    param: str
+    wanted: float
+    read_back: float | None  # what the vehicle confirmed; None when it never answered
+    reason: str
+
+    def describe(self) -> str:
+        got = "no confirmed value" if self.read_back is None else f"reads {self.read_back:g}"
+        return f"vehicle {self.sysid}: {self.param} wanted {self.wanted:g}, {got} ({self.reason})"
+
+
+class PreflightSetFailed(UserError):  # noqa: N818 (reads as the outcome)
+    """``--failsafe set``: a parameter set failed, or the vehicle kept a value outside policy."""
+
+    def __init__(self, failures: list[SetFailure]) -> None:
+        bad = "; ".join(f.describe() for f in failures)
+        super().__init__(f"preflight refused: --failsafe set could not set {bad} (set them on "
+                         "the vehicle, or run with --failsafe warn)")
+        self.failures = failures
+
+
 @dataclass
 class PreflightReport:
     """What preflight did: the budget per link, failed rate requests, failsafe findings."""
@@ -270,6 +298,7 @@ class PreflightReport:
     budgets: dict[str, RateBudget] = field(default_factory=dict)
     rate_failures: list[str] = field(default_factory=list)
     findings: list[Finding] = field(default_factory=list)
+    set_failures: list[SetFailure] = field(default_factory=list)
 
     @property
     def problems(self) -> list[Finding]:
@@ -325,6 +354,8 @@ async def run_preflight(link: GroundLink, sysids: list[int], policy: FailsafePol
     report.findings.sort(key=lambda f: (f.sysid, f.param))
     if policy.action is PolicyAction.REFUSE and report.problems:
         raise PreflightRefused(report.problems)
+    if report.set_failures:
+        raise PreflightSetFailed(sorted(report.set_failures, key=lambda f: (f.sysid, f.param)))
     for line in report.lines():
         log.info("preflight: %s", line)
     for problem in report.problems:
@@ -365,15 +396,32 @@ async def _check_failsafe(link: GroundLink, sysid: int, policy: FailsafePolicy,
             if f.verdict is not Verdict.VIOLATION:
                 fixed.append(f)
                 continue
-            rule = rules[f.param]
-            try:
-                got = (await vehicle.param_set(rule.name, rule.wanted)).value
-            except CommandError as exc:
-                log.warning("vehicle %d: setting %s failed: %s", sysid, rule.name, exc)
-                fixed.append(f)
-                continue
-            verdict = Verdict.CORRECTED if rule.allowed(got) else Verdict.VIOLATION
-            fixed.append(Finding(sysid, f.param, got, verdict,
-                                 f"{f.meaning}; was {f.value:g}"))
+            fixed.append(await _set_param(vehicle, rules[f.param], f, report))
         findings = fixed
     report.findings.extend(findings)
+
+
+async def _set_param(vehicle, rule: ParamRule, found: Finding,
+                     report: PreflightReport) -> Finding:
+    """Set ``rule.wanted``; the finding of the read-back. A set that fails, or a read-back
+    outside the policy, is also a :class:`SetFailure` in ``report`` (preflight refuses)."""
+    sysid = found.sysid
+    meaning = f"{found.meaning}; was {found.value:g}"
+    try:
+        got = (await vehicle.param_set(rule.name, rule.wanted)).value
+    except ParamRejected as exc:  # the vehicle confirmed another value: refused or clamped
+        got = exc.actual
+        if rule.allowed(got):
+            log.warning("vehicle %d: %s set to %g reads %g (clamped by the vehicle; within "
+                        "the policy: %s)", sysid, rule.name, rule.wanted, got, rule.meaning)
+            return Finding(sysid, found.param, got, Verdict.CORRECTED, meaning)
+        reason = "refused or clamped by the vehicle"
+    except CommandError as exc:  # never confirmed (timeout)
+        report.set_failures.append(SetFailure(sysid, rule.name, rule.wanted, None, str(exc)))
+        return found
+    else:
+        if rule.allowed(got):
+            return Finding(sysid, found.param, got, Verdict.CORRECTED, meaning)
+        reason = f"the policy wants {rule.meaning}"
+    report.set_failures.append(SetFailure(sysid, rule.name, rule.wanted, got, reason))
+    return Finding(sysid, found.param, got, Verdict.VIOLATION, meaning)
