@@ -38,6 +38,9 @@ log = logging.getLogger(__name__)
 
 SPOT_MARGIN_M = 0.2
 MAX_RINGS = 30
+# Rings sit this fraction beyond a whole number of gaps: a point exactly one gap away could
+# round to just below it and be taken as occupied (ring 1 then held 1 spot of 6).
+RING_SLACK = 1e-9
 TRANSIT_TOL_M = 0.1  # closer than this to the spot: no transit leg
 
 
@@ -69,7 +72,7 @@ def _free_spot(want: np.ndarray, placed: list[np.ndarray], gap: float) -> np.nda
     if free(want):
         return want.copy()
     for ring in range(1, MAX_RINGS + 1):
-        radius = gap * ring
+        radius = gap * ring * (1.0 + RING_SLACK)
         n = 6 * ring
         angles = 2 * math.pi * np.arange(n) / n
         for a in angles:
