@@ -14,6 +14,7 @@ from gcs.link.autopilots.base import (
     Step,
     TakeoffSite,
     UnknownModeError,
+    is_integer_type,
 )
 from gcs.link.mavlink_env import mavlink
 
@@ -72,6 +73,8 @@ class ArduPilotCopterProfile(AutopilotProfile):
         ]
 
     def encode_param(self, value: float, param_type: int) -> float:
+        if is_integer_type(param_type) and value != int(value):
+            raise ValueError(f"parameter value {value!r} is not an integer (type {param_type})")
         return float(value)
 
     def decode_param(self, wire_value: float, param_type: int) -> float:

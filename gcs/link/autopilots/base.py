@@ -139,7 +139,22 @@ def _bytewise_encode(value: float, param_type: int) -> float:
     if value != int(value):
         raise ValueError(f"parameter value {value!r} is not an integer (type {param_type})")
     raw = struct.pack(fmt, int(value)).ljust(4, b"\0")
+    if _is_signalling_nan(raw):
+        raise ValueError(f"parameter value {int(value)} (type {param_type}): its bytes form a "
+                         "signalling NaN, which a Python float does not carry unchanged")
     return struct.unpack("<f", raw)[0]
+
+
+def _is_signalling_nan(raw: bytes) -> bool:
+    """Four little-endian bytes that are a float32 signalling NaN (exponent all ones, quiet
+    bit clear, mantissa not zero): converting it to a double quiets it, changing the bits."""
+    bits = int.from_bytes(raw, "little")
+    return (bits >> 23) & 0xFF == 0xFF and not bits & (1 << 22) and bits & 0x3FFFFF != 0
+
+
+def is_integer_type(param_type: int) -> bool:
+    """True for the MAV_PARAM_TYPE integer types (8 to 32 bits)."""
+    return param_type in _INT_FORMATS
 
 
 def _bytewise_decode(wire_value: float, param_type: int) -> float:
