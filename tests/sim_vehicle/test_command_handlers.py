@@ -20,10 +20,14 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as v20
+from pymavlink.generator.mavcrc import x25crc
 from sim_integration_helpers import ACCEPTED, ARMED, connect, custom_mode, mavlink, offboard_hover
 
 from sim_vehicle.autopilot.autopilot import Autopilot, VehicleConfig
+from sim_vehicle.autopilot.commands import HANDLERS
 from sim_vehicle.core import VehicleBank
 from sim_vehicle.params import load_airframe
 
@@ -188,9 +192,7 @@ def test_bad_commands_do_not_end_a_process_of_two(vehicle, client):
 def test_a_handler_that_raises_is_logged_counted_and_answered_failed(caplog):
     """In-process: a handler with a fault no check foresaw (injected into the dispatch table)
     is contained: one log line, one count, a FAILED COMMAND_ACK; the next message is handled."""
-    airframe = load_airframe()
-    bank = VehicleBank(airframe, np.zeros((1, 3)))
-    ap = Autopilot(VehicleConfig(0, np.zeros(3)), airframe, bank.snapshot(0), 0.0)
+    ap = _autopilot()
 
     def broken(msg, sender, t_s):
         raise OverflowError("a value no check foresaw")
@@ -216,3 +218,62 @@ def test_a_handler_that_raises_is_logged_counted_and_answered_failed(caplog):
     ap.handle(ping, ("127.0.0.1", 9), 1.1)  # the next message is served as usual
     replies = [m for frame, _ in ap.outbox for m in v20.MAVLink(None).parse_buffer(frame) or []]
     assert [(m.get_type(), m.seq) for m in replies] == [("PING", 7)]
+
+
+_GCS = v20.MAVLink(None, srcSystem=255, srcComponent=190)
+_F32 = st.floats(width=32)  # NaN, ±inf, huge and tiny included
+_OTHER = [v20.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", 3.0, 6),
+          v20.MAVLink_param_request_read_message(1, 1, b"NAV_DLL_ACT", -1),
+          v20.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0, 1, 2, 3, *[0] * 8),
+          v20.MAVLink_set_mode_message(1, 1, 6 << 16), v20.MAVLink_timesync_message(0, 5),
+          v20.MAVLink_ping_message(1, 2, 0, 0), v20.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)]
+
+
+def _handle_all(ap: Autopilot, frame: bytes) -> None:
+    for msg in ap.codec.parse_datagram(frame):
+        ap.handle(msg, ("127.0.0.1", 9), 1.0)
+    ap.outbox.clear()
+
+
+@settings(max_examples=1500, deadline=None, derandomize=True)
+@given(command=st.sampled_from(sorted(HANDLERS)) | st.integers(0, 65535),
+       params=st.lists(_F32, min_size=7, max_size=7), as_int=st.booleans(),
+       xy=st.tuples(st.integers(-2**31, 2**31 - 1), st.integers(-2**31, 2**31 - 1)))
+def test_any_command_parameters_are_answered_not_raised(command, params, as_int, xy):
+    """Bounded fuzz (issue 13): every handled command with any float32 parameters (COMMAND_LONG
+    and COMMAND_INT) gets an answer from its handler; the guard is never needed."""
+    if as_int:
+        msg = v20.MAVLink_command_int_message(1, 1, 0, command, 0, 0, *params[:4], *xy,
+                                              params[6])
+    else:
+        msg = v20.MAVLink_command_long_message(1, 1, command, 0, *params)
+    ap = _FUZZ_AP
+    before = ap.counters.handler_errors
+    _handle_all(ap, bytes(msg.pack(_GCS)))
+    assert ap.counters.handler_errors == before
+
+
+@settings(max_examples=700, deadline=None, derandomize=True)
+@given(seed=st.sampled_from(range(len(_OTHER))), payload=st.binary(min_size=1, max_size=60))
+def test_any_payload_of_the_other_handled_messages_is_refused_not_raised(seed, payload):
+    """Bounded fuzz: the other handled messages with arbitrary payload bytes (CRC valid)."""
+    frame = bytearray(_OTHER[seed].pack(_GCS))
+    body = payload[: len(frame) - 12].ljust(len(frame) - 12, b"\0")
+    frame[10:-2] = body
+    msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
+    crc = x25crc(bytes(frame[1:-2]))
+    crc.accumulate(bytes([v20.mavlink_map[msg_id].crc_extra]))
+    frame[-2:] = crc.crc.to_bytes(2, "little")
+    ap = _FUZZ_AP
+    before = ap.counters.handler_errors
+    _handle_all(ap, bytes(frame))
+    assert ap.counters.handler_errors == before
+
+
+def _autopilot() -> Autopilot:
+    airframe = load_airframe()
+    bank = VehicleBank(airframe, np.zeros((1, 3)))
+    return Autopilot(VehicleConfig(0, np.zeros(3)), airframe, bank.snapshot(0), 0.0)
+
+
+_FUZZ_AP = _autopilot()
