@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gcs.errors import UserError
 from gcs.link.commands import CommandAccepted
 from gcs.link.quality import LiveState
 from gcs.model.separation import SeparationSpec
@@ -44,8 +45,8 @@ RING_SLACK = 1e-9
 TRANSIT_TOL_M = 0.1  # closer than this to the spot: no transit leg
 
 
-class LandingError(RuntimeError):
-    """No landing spot could be placed."""
+class LandingError(UserError, RuntimeError):
+    """No landing spot could be placed (a UserError: ``gcs fly`` reports it in one line)."""
 
 
 def plan_landing_spots(positions_ned_m: np.ndarray, separation: SeparationSpec,

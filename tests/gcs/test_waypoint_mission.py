@@ -269,8 +269,9 @@ def test_no_free_landing_spot_is_a_landing_error(monkeypatch):
     for a, b in itertools.combinations(spots, 2):
         assert np.hypot(*(a[:2] - b[:2])) >= gap
     # Eight never do: a disc of radius gap holds at most 7 points gap apart.
-    with pytest.raises(LandingError, match=rf"no free landing spot within {gap:.1f} m"):
+    with pytest.raises(LandingError, match=rf"no free landing spot within {gap:.1f} m") as info:
         plan_landing_spots(np.zeros((8, 3)), sc.separation)
+    assert isinstance(info.value, UserError)  # gcs fly: one line, not a traceback
 
 
 # ------------------------------------------------------------------ end to end
