@@ -10,7 +10,7 @@ Expected values are written from the spec, not read from sim_vehicle:
 - HOME_POSITION: PX4 sets home where the vehicle armed; x, y, z are in the local frame.
 - RTL (PX4 Return mode): climb to RTL_RETURN_ALT above home when lower, fly home, land,
   disarm after COM_DISARM_LAND.
-Budget: about 25 s wall on 2 cores (the flights run at --speedup 2).
+Budget: about 60 s wall on 2 cores (RTL in real time, the other flights at --speedup 2).
 """
 
 from __future__ import annotations
@@ -79,8 +79,12 @@ def test_autopilot_capabilities_go_to_the_requester_only(vehicle, client):
     c, vp, sysid = connect(vehicle, client)
     other = client(source_system=254)  # a second peer: the vehicle learns it from its PING
     ping = other.mav.ping_encode(0, 0, 0, 0).pack(other.mav)
-    other.conn.port.sendto(ping, ("127.0.0.1", vp.bind_port()))
-    assert other.recv("PING", 2) is not None  # it is a peer now
+    for _ in range(5):  # a datagram can be lost on a loaded machine: ask again
+        other.conn.port.sendto(ping, ("127.0.0.1", vp.bind_port()))
+        if other.recv("PING", 1.0) is not None:
+            break
+    else:
+        raise AssertionError("no PING reply: the second peer was not learned")
     other.drain()
     c.last.pop("AUTOPILOT_VERSION", None)
     assert c.command(sysid, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1) == ACCEPTED
@@ -123,13 +127,9 @@ def test_get_home_position_is_where_it_armed(vehicle, client):
 
 
 def test_rtl_climbs_returns_lands_and_disarms(vehicle, client):
-    c, _, sysid = connect(vehicle, client, "--speedup", "2")
+    c, _, sysid = connect(vehicle, client)  # real time: a loaded machine keeps up
     c.mav.param_set_send(sysid, 1, b"RTL_RETURN_ALT", 4.0, mavlink.MAV_PARAM_TYPE_REAL32)
     assert c.recv("PARAM_VALUE", 2, lambda m: m.param_id == "RTL_RETURN_ALT").param_value == 4.0
-    for busy in ("ATTITUDE", "ATTITUDE_QUATERNION", "GLOBAL_POSITION_INT"):  # a client that
-        # keeps up with every LOCAL_POSITION_NED on a loaded machine
-        assert c.command(sysid, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                         getattr(mavlink, f"MAVLINK_MSG_ID_{busy}"), -1) == ACCEPTED
     away = (6.0, -3.0, -2.0)
     offboard_hover(c, sysid, away, timeout=20.0)
     assert c.command(sysid, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH) == ACCEPTED
@@ -143,7 +143,7 @@ def test_rtl_climbs_returns_lands_and_disarms(vehicle, client):
         if msg is None:
             continue
         if msg.get_type() == "LOCAL_POSITION_NED":
-            track.append((msg.x, msg.y, msg.z))
+            track.append((msg.x, msg.y, msg.z, math.hypot(msg.vx, msg.vy)))
         elif not msg.base_mode & ARMED:
             disarmed = msg
     assert disarmed is not None, f"not disarmed after RTL; last {track[-1:]}"
@@ -153,6 +153,15 @@ def test_rtl_climbs_returns_lands_and_disarms(vehicle, client):
               and math.hypot(p[0], p[1]) > 1.0]
     assert len(cruise) > 10
     assert max(p[2] for p in cruise) < -3.8, cruise[:5]  # measured -3.97 (4 m, climb lag)
+    # The descent starts only once it has stopped near home (PX4 lands after the return
+    # point is reached), not while it coasts past home: every sample below the cruise height
+    # after the return is within 1 m of home (where it may start landing) plus 0.1 m (what a
+    # vehicle slower than 0.5 m/s drifts while it stops; measured 0.13 m).
+    last_high = max(k for k, p in enumerate(track) if p[2] < -3.8)
+    descent = [p for p in track[last_high:] if p[2] > -3.7]
+    assert len(descent) > 10
+    wander = max(math.hypot(p[0], p[1]) for p in descent)
+    assert wander < 1.1, descent[:3]
     last = track[-1]
     assert math.hypot(last[0], last[1]) < 0.3  # home: where it armed
     assert last[2] > -0.1  # on the ground
