@@ -3,20 +3,17 @@ mission's policy, and a rate budget for serial radio links.
 
 Three parts, the first two pure (unit-tested with injected values), the last on the link:
 
-- :func:`budget_rates`: the telemetry and setpoint rates that fit a serial link. Bytes on the
-  wire are MAVLink 2 frames (12 bytes of header + CRC around the payload), 10 bits per byte
-  (8N1). A radio link is shared by both directions (SiK radios are time-division duplex), so
-  downlink telemetry, uplink setpoints and both heartbeats share ``utilisation × baud / 10``
-  bytes/s. When the wanted rates do not fit, every rate is scaled by one common factor
-  (never below its floor); when even the floors do not fit, :class:`BudgetError`.
-  One vehicle with position, attitude and setpoints at 50 Hz needs 7250 B/s: more than the
-  5760 B/s a 57600-baud radio carries.
+- :func:`budget_rates` (in :mod:`gcs.link.rates`, re-exported here): the telemetry and
+  setpoint rates that fit a serial link.
 - :func:`evaluate_failsafe`: each failsafe parameter (PX4 ``COM_OF_LOSS_T``,
   ``COM_OBL_RC_ACT``, ``NAV_DLL_ACT``, ``COM_DL_LOSS_T``; ArduPilot ``FS_GCS_ENABLE``,
   ``FS_GCS_TIMEOUT``, ``GUID_TIMEOUT``) against a :class:`FailsafePolicy`, as findings.
 - :func:`run_preflight`: on the link, for many vehicles at once: set the message intervals,
   read the parameters, and per the policy's :class:`PolicyAction` refuse
   (:class:`PreflightRefused`), warn, or set the wanted values (confirmed by PARAM_VALUE).
+  Under SET, a value the vehicle refuses, clamps outside the policy or never confirms stops
+  the mission too (:class:`PreflightSetFailed`, naming the parameter, the wanted and the
+  read-back value); a clamp that still meets the policy is kept, with a warning.
 """
 
 from __future__ import annotations
@@ -30,128 +27,27 @@ from enum import Enum
 from typing import TYPE_CHECKING
 
 from gcs.errors import UserError
-from gcs.link.commands import CommandError
+from gcs.link.commands import CommandError, ParamRejected
 from gcs.link.mavlink_env import mavlink
+from gcs.link.rates import (  # noqa: F401 (re-exported: preflight's public names)
+    BITS_PER_BYTE,
+    DEFAULT_NEEDS,
+    DEFAULT_UTILISATION,
+    FRAME_OVERHEAD_B,
+    SETPOINT_FLOOR_HZ,
+    BudgetError,
+    RateBudget,
+    StreamNeed,
+    budget_rates,
+    frame_bytes,
+    link_bytes_per_s,
+)
 from gcs.link.transport import parse_url
 
 if TYPE_CHECKING:
     from gcs.link.link import GroundLink
 
 log = logging.getLogger(__name__)
-
-FRAME_OVERHEAD_B = 12  # MAVLink 2: 10 header bytes + 2 CRC (unsigned)
-BITS_PER_BYTE = 10  # 8N1 serial framing
-DEFAULT_UTILISATION = 0.8
-
-
-def frame_bytes(msg_id: int) -> int:
-    """Bytes of one MAVLink 2 frame of ``msg_id`` (full payload, unsigned)."""
-    cls = mavlink.mavlink_map[msg_id]
-    return cls.unpacker.size + FRAME_OVERHEAD_B
-
-
-# ------------------------------------------------------------------ telemetry rates
-@dataclass(frozen=True)
-class StreamNeed:
-    """A message the ground station wants at ``rate_hz``, and never below ``floor_hz``."""
-
-    msg_id: int
-    rate_hz: float
-    floor_hz: float
-
-    @property
-    def name(self) -> str:
-        return mavlink.mavlink_map[self.msg_id].msgname
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.rate_hz) and self.rate_hz >= self.floor_hz > 0):
-            raise ValueError(f"{self.name}: need rate ≥ floor > 0 Hz, got {self}")
-
-
-#: What the link uses: position for planning, attitude for yaw, state for landing/battery.
-DEFAULT_NEEDS: tuple[StreamNeed, ...] = (
-    StreamNeed(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 30.0, 4.0),
-    StreamNeed(mavlink.MAVLINK_MSG_ID_ATTITUDE, 10.0, 1.0),
-    StreamNeed(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0, 0.5),
-    StreamNeed(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0, 0.2),
-    StreamNeed(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 2.0, 0.5),
-)
-SETPOINT_FLOOR_HZ = 2.0  # PX4 leaves offboard below 2 Hz
-
-
-class BudgetError(UserError):
-    """Even the floor rates do not fit the link."""
-
-
-@dataclass(frozen=True)
-class RateBudget:
-    """Rates chosen for one link (Hz per message name) and the bytes/s they use."""
-
-    rates_hz: dict[int, float]
-    setpoint_hz: float
-    bytes_per_s: float
-    capacity_bytes_per_s: float  # inf for links without a baud rate
-    scale: float  # 1.0 = everything as wanted
-    vehicles: int
-
-    def describe(self) -> str:
-        names = ", ".join(f"{mavlink.mavlink_map[m].msgname} {r:.1f} Hz"
-                          for m, r in self.rates_hz.items())
-        if math.isinf(self.capacity_bytes_per_s):
-            return f"{self.vehicles} vehicle(s): {names}; setpoints {self.setpoint_hz:.1f} Hz"
-        verdict = "as wanted" if self.scale >= 1.0 else f"scaled ×{self.scale:.2f} to fit"
-        return (f"{self.vehicles} vehicle(s) on {self.capacity_bytes_per_s:.0f} B/s: {names}; "
-                f"setpoints {self.setpoint_hz:.1f} Hz; {self.bytes_per_s:.0f} B/s ({verdict})")
-
-
-def link_bytes_per_s(rates_hz: dict[int, float], setpoint_hz: float, vehicles: int) -> float:
-    """Bytes/s both ways for ``vehicles`` vehicles: telemetry, setpoints, two heartbeats."""
-    per_vehicle = sum(r * frame_bytes(m) for m, r in rates_hz.items())
-    per_vehicle += setpoint_hz * frame_bytes(mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED)
-    per_vehicle += 1.0 * frame_bytes(mavlink.MAVLINK_MSG_ID_HEARTBEAT)  # vehicle's heartbeat
-    gcs_heartbeat = 1.0 * frame_bytes(mavlink.MAVLINK_MSG_ID_HEARTBEAT)
-    return vehicles * per_vehicle + gcs_heartbeat
-
-
-def budget_rates(needs: tuple[StreamNeed, ...], setpoint_hz: float, vehicles: int,
-                 baud: int | None, utilisation: float = DEFAULT_UTILISATION) -> RateBudget:
-    """Rates for ``vehicles`` vehicles sharing one link of ``baud`` (None = no limit)."""
-    if vehicles < 1:
-        raise ValueError(f"vehicles must be ≥ 1, got {vehicles}")
-    if not (0 < utilisation <= 1):
-        raise ValueError(f"utilisation must be in (0, 1], got {utilisation}")
-    wanted = {n.msg_id: n.rate_hz for n in needs}
-    sp_floor = min(SETPOINT_FLOOR_HZ, setpoint_hz)
-    if baud is None:
-        used = link_bytes_per_s(wanted, setpoint_hz, vehicles)
-        return RateBudget(wanted, setpoint_hz, used, math.inf, 1.0, vehicles)
-    capacity = utilisation * baud / BITS_PER_BYTE
-
-    def at(scale: float) -> tuple[dict[int, float], float]:
-        rates = {n.msg_id: max(n.floor_hz, scale * n.rate_hz) for n in needs}
-        return rates, max(sp_floor, scale * setpoint_hz)
-
-    rates, sp = at(1.0)
-    used = link_bytes_per_s(rates, sp, vehicles)
-    if used <= capacity:
-        return RateBudget(rates, sp, used, capacity, 1.0, vehicles)
-    floor_rates, floor_sp = at(0.0)
-    floor_used = link_bytes_per_s(floor_rates, floor_sp, vehicles)
-    if floor_used > capacity:
-        raise BudgetError(
-            f"{vehicles} vehicle(s) on {baud} baud: even the minimum rates need "
-            f"{floor_used:.0f} B/s but the link carries {capacity:.0f} B/s "
-            f"({utilisation:.0%} of {baud / BITS_PER_BYTE:.0f}); use fewer vehicles per radio "
-            "or a faster link")
-    lo, hi = 0.0, 1.0  # bytes/s grow monotonically with the scale: bisect for the largest fit
-    for _ in range(50):
-        mid = 0.5 * (lo + hi)
-        if link_bytes_per_s(*at(mid), vehicles) <= capacity:
-            lo = mid
-        else:
-            hi = mid
-    rates, sp = at(lo)
-    return RateBudget(rates, sp, link_bytes_per_s(rates, sp, vehicles), capacity, lo, vehicles)
 
 
 # ------------------------------------------------------------------ failsafe policy
@@ -276,6 +172,31 @@ class PreflightRefused(UserError):  # noqa: N818 (reads as the outcome)
         self.findings = findings
 
 
+@dataclass(frozen=True)
+class SetFailure:
+    """A failsafe parameter ``--failsafe set`` could not bring within the policy."""
+
+    sysid: int
+    param: str
+    wanted: float
+    read_back: float | None  # what the vehicle confirmed; None when it never answered
+    reason: str
+
+    def describe(self) -> str:
+        got = "no confirmed value" if self.read_back is None else f"reads {self.read_back:g}"
+        return f"vehicle {self.sysid}: {self.param} wanted {self.wanted:g}, {got} ({self.reason})"
+
+
+class PreflightSetFailed(UserError):  # noqa: N818 (reads as the outcome)
+    """``--failsafe set``: a parameter set failed, or the vehicle kept a value outside policy."""
+
+    def __init__(self, failures: list[SetFailure]) -> None:
+        bad = "; ".join(f.describe() for f in failures)
+        super().__init__(f"preflight refused: --failsafe set could not set {bad} (set them on "
+                         "the vehicle, or run with --failsafe warn)")
+        self.failures = failures
+
+
 @dataclass
 class PreflightReport:
     """What preflight did: the budget per link, failed rate requests, failsafe findings."""
@@ -283,6 +204,7 @@ class PreflightReport:
     budgets: dict[str, RateBudget] = field(default_factory=dict)
     rate_failures: list[str] = field(default_factory=list)
     findings: list[Finding] = field(default_factory=list)
+    set_failures: list[SetFailure] = field(default_factory=list)
 
     @property
     def problems(self) -> list[Finding]:
@@ -338,6 +260,8 @@ async def run_preflight(link: GroundLink, sysids: list[int], policy: FailsafePol
     report.findings.sort(key=lambda f: (f.sysid, f.param))
     if policy.action is PolicyAction.REFUSE and report.problems:
         raise PreflightRefused(report.problems)
+    if report.set_failures:
+        raise PreflightSetFailed(sorted(report.set_failures, key=lambda f: (f.sysid, f.param)))
     for line in report.lines():
         log.info("preflight: %s", line)
     for problem in report.problems:
@@ -378,15 +302,32 @@ async def _check_failsafe(link: GroundLink, sysid: int, policy: FailsafePolicy,
             if f.verdict is not Verdict.VIOLATION:
                 fixed.append(f)
                 continue
-            rule = rules[f.param]
-            try:
-                got = (await vehicle.param_set(rule.name, rule.wanted)).value
-            except CommandError as exc:
-                log.warning("vehicle %d: setting %s failed: %s", sysid, rule.name, exc)
-                fixed.append(f)
-                continue
-            verdict = Verdict.CORRECTED if rule.allowed(got) else Verdict.VIOLATION
-            fixed.append(Finding(sysid, f.param, got, verdict,
-                                 f"{f.meaning}; was {f.value:g}"))
+            fixed.append(await _set_param(vehicle, rules[f.param], f, report))
         findings = fixed
     report.findings.extend(findings)
+
+
+async def _set_param(vehicle, rule: ParamRule, found: Finding,
+                     report: PreflightReport) -> Finding:
+    """Set ``rule.wanted``; the finding of the read-back. A set that fails, or a read-back
+    outside the policy, is also a :class:`SetFailure` in ``report`` (preflight refuses)."""
+    sysid = found.sysid
+    meaning = f"{found.meaning}; was {found.value:g}"
+    try:
+        got = (await vehicle.param_set(rule.name, rule.wanted)).value
+    except ParamRejected as exc:  # the vehicle confirmed another value: refused or clamped
+        got = exc.actual
+        if rule.allowed(got):
+            log.warning("vehicle %d: %s set to %g reads %g (clamped by the vehicle; within "
+                        "the policy: %s)", sysid, rule.name, rule.wanted, got, rule.meaning)
+            return Finding(sysid, found.param, got, Verdict.CORRECTED, meaning)
+        reason = "refused or clamped by the vehicle"
+    except CommandError as exc:  # never confirmed (timeout)
+        report.set_failures.append(SetFailure(sysid, rule.name, rule.wanted, None, str(exc)))
+        return found
+    else:
+        if rule.allowed(got):
+            return Finding(sysid, found.param, got, Verdict.CORRECTED, meaning)
+        reason = f"the policy wants {rule.meaning}"
+    report.set_failures.append(SetFailure(sysid, rule.name, rule.wanted, got, reason))
+    return Finding(sysid, found.param, got, Verdict.VIOLATION, meaning)

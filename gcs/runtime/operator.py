@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gcs.errors import UserError
 from gcs.link.commands import CommandAccepted
 from gcs.link.quality import LiveState
 from gcs.model.separation import SeparationSpec
@@ -39,11 +40,14 @@ log = logging.getLogger(__name__)
 
 SPOT_MARGIN_M = 0.2
 MAX_RINGS = 30
+# Rings sit this fraction beyond a whole number of gaps: a point exactly one gap away could
+# round to just below it and be taken as occupied (ring 1 then held 1 spot of 6).
+RING_SLACK = 1e-9
 TRANSIT_TOL_M = 0.1  # closer than this to the spot: no transit leg
 
 
-class LandingError(RuntimeError):
-    """No landing spot could be placed."""
+class LandingError(UserError, RuntimeError):
+    """No landing spot could be placed (a UserError: ``gcs fly`` reports it in one line)."""
 
 
 def plan_landing_spots(positions_ned_m: np.ndarray, separation: SeparationSpec,
@@ -76,7 +80,7 @@ def _free_spot(want: np.ndarray, placed: list[tuple[np.ndarray, float]],
     if free(want):
         return want.copy()
     for ring in range(1, MAX_RINGS + 1):
-        radius = gap * ring
+        radius = gap * ring * (1.0 + RING_SLACK)
         n = 6 * ring
         angles = 2 * math.pi * np.arange(n) / n
         for a in angles:
