@@ -58,6 +58,8 @@ from gcs.workers.planned_mission import PlannedMission, make_mission
 log = logging.getLogger("gcs.fly")
 
 RECOVER_LAND_TIMEOUT_S = 60.0  # wall seconds for a vehicle heard again to land
+RECOVER_ATTEMPTS = 5
+RECOVER_RETRY_WALL_S = 1.0
 
 
 class _Stopped(Exception):  # noqa: N818 (a control-flow outcome, caught below)
@@ -308,20 +310,27 @@ class Flight:
 
     async def _recover(self, link: GroundLink, sysid: int) -> None:
         """A lost vehicle heard again: hold, then land where it is (the others kept clear of
-        it), then disarm."""
+        it), then disarm. A vehicle that just came back may answer late (a radio at the edge
+        of its range, a process catching up): each step is tried RECOVER_ATTEMPTS times."""
         vehicle = link.vehicle(sysid)
-        try:
-            await vehicle.hold()
-            await vehicle.land()
-            await vehicle.wait_for(lambda s: s.landed is LandedState.ON_GROUND,
-                                   RECOVER_LAND_TIMEOUT_S, "landed")
-            snap = vehicle.telemetry()
-            if snap is not None and snap.armed:
-                await vehicle.disarm()
-            self._recoveries[sysid] = "landed"
-        except (CommandError, WaitTimeout) as exc:
-            self._recoveries[sysid] = f"failed: {exc}"
-            log.warning("vehicle %d: recovery failed: %s", sysid, exc)
+        error: Exception | None = None
+        for attempt in range(RECOVER_ATTEMPTS):
+            try:
+                await vehicle.hold()
+                await vehicle.land()
+                await vehicle.wait_for(lambda s: s.landed is LandedState.ON_GROUND,
+                                       RECOVER_LAND_TIMEOUT_S, "landed")
+                snap = vehicle.telemetry()
+                if snap is not None and snap.armed:
+                    await vehicle.disarm()
+                self._recoveries[sysid] = "landed"
+                return
+            except (CommandError, WaitTimeout) as exc:
+                error = exc
+                log.warning("vehicle %d: recovery attempt %d failed: %s", sysid, attempt + 1,
+                            exc)
+                await asyncio.sleep(RECOVER_RETRY_WALL_S)
+        self._recoveries[sysid] = f"failed: {error}"
 
     # ------------------------------------------------------------ the summary
     def _write(self, phase: str) -> None:
