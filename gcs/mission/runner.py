@@ -302,7 +302,12 @@ class Flight:
         why = f"vehicle {sysid} lost ({event.silence_s:.1f} s silent)"
         log.warning("%s", why)
         policy = self.scenario.mission.on_vehicle_lost
-        if self._flying and policy is OnVehicleLost.CONTINUE and self.members is not None:
+        snap = link.telemetry.snapshot(sysid)
+        # A vehicle lost on the ground before it armed never flew: the fleet does not take
+        # off without it (continue is for a vehicle lost in the air).
+        was_flying = snap is not None and (snap.armed or snap.landed is LandedState.IN_AIR)
+        if (self._flying and was_flying and policy is OnVehicleLost.CONTINUE
+                and self.members is not None):
             self.members.mark_lost(sysid)
             self._write("mission")
         elif self._stop_reason is None:

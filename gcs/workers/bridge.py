@@ -41,6 +41,7 @@ from gcs.bus import SwarmBus, VehicleTrajectory
 from gcs.bus.subscription import BusClosedError
 from gcs.model.trajectory import Setpoint, Trajectory
 from gcs.workers.plan_file import shifted
+from gcs.workers.timewarp import TimeWarp
 
 if TYPE_CHECKING:
     from gcs.link.link import GroundLink
@@ -94,26 +95,29 @@ class FleetGuidance:
         self._been_local = False
         self._plan_end_s = -math.inf
         self.arrived = False  # set by a member's new trajectory (any thread), read by update
-        self.frozen_at_s: float | None = None  # paused by the governor at this shared time
+        self.warp = TimeWarp()  # the governor's stop / restart of plan time (timewarp.py)
 
     def join(self, guided: GuidedReference) -> None:
         self.members.append(guided)
         self._plan_end_s = max(self._plan_end_s, guided.global_ref.t_end_s)
 
-    def freeze(self, t_s: float) -> None:
-        """Pause: every member holds the point it is told to be at ``t_s``."""
-        for g in self.members:
-            g.freeze(t_s)
-        self.frozen_at_s = t_s
+    def stop(self, t_s: float) -> None:
+        """Pause: plan time ramps down to rest for every member at once (on the plan)."""
+        self.warp.stop(t_s)
+        self.mode, self._fresh_since_s = Source.GLOBAL, None
 
-    def thaw(self, paused_s: float) -> None:
-        """Resume after ``paused_s``: on the (shifted) plan until the workers' trajectories on
-        the new mission clock are fresh for the hold-off."""
+    def restart(self, t_s: float) -> float:
+        """Resume: plan time ramps up again; every global reference shifts by the returned
+        shift [s] (the mission clock's offset must grow by it), the old-clock local
+        trajectories are dropped, and the fleet stays on the plan until the workers'
+        trajectories on the new clock are fresh for the hold-off."""
+        shift = self.warp.restart(t_s)
         for g in self.members:
-            g.thaw(paused_s)
-        self._plan_end_s += paused_s
-        self.mode, self._fresh_since_s, self.frozen_at_s = Source.GLOBAL, None, None
+            g.shift(shift)
+        self._plan_end_s += shift
+        self.mode, self._fresh_since_s = Source.GLOBAL, None
         self.arrived = True
+        return shift
 
     def leave(self, guided: GuidedReference) -> None:
         """``guided`` no longer counts in the fleet's choice (its vehicle was lost)."""
@@ -133,6 +137,9 @@ class FleetGuidance:
         if t_s == self._t_s and not self.arrived:
             return self.mode
         self.arrived = False  # before reading the trajectories: a later arrival sets it again
+        if self.warp.active:  # stopping, stopped or restarting: everyone on the warped plan
+            self._t_s, self._fresh_since_s = t_s, None
+            return self.mode
         if self.mode == Source.GLOBAL and self._been_local and self._t_s < self._plan_end_s:
             self.stats.on_plan_s += max(0.0, min(t_s, self._plan_end_s) - self._t_s)
         self._t_s = t_s
@@ -189,45 +196,39 @@ class GuidedReference:
         self.fleet.arrived = True
 
     def expired(self, t_s: float) -> bool:
-        if self.fleet.frozen_at_s is not None:
-            return False  # paused: holding the point of the pause instant
         if self.fleet.update(t_s) == Source.LOCAL:
             return False  # every member's local trajectory is fresh at t_s
-        return self.global_ref.expired(t_s)
+        return self.global_ref.expired(self.fleet.warp.at(t_s)[0])
 
     def sample(self, t_s: float) -> Setpoint:
-        if self.fleet.frozen_at_s is not None:
-            self.samples[Source.GLOBAL] += 1
-            return self._hold_setpoint(t_s)
         local = self.local if self.fleet.update(t_s) == Source.LOCAL else None
         if local is not None:  # read after the decision: the one checked fresh, or newer
             self.samples[Source.LOCAL] += 1
             return local.sample(t_s)
         self.samples[Source.GLOBAL] += 1
-        return self.global_ref.sample(t_s)
+        return self._global_sample(t_s)
 
     def position_at(self, t_s: float) -> np.ndarray:
         """Where this vehicle is told to be at ``t_s`` (no decision made, nothing counted)."""
-        if self.fleet.frozen_at_s is not None:
-            return self._hold_setpoint(t_s).pos_ned_m
         local = self.fleet.fresh(self, t_s) if self.fleet.mode == Source.LOCAL else None
-        return (local or self.global_ref).sample(t_s).pos_ned_m
+        if local is not None:
+            return local.sample(t_s).pos_ned_m
+        return self._global_sample(t_s).pos_ned_m
 
-    # ------------------------------------------------------------ pause (the governor)
-    def freeze(self, t_s: float) -> None:
-        """Hold the point this vehicle is told to be at, at ``t_s`` (what it flies now)."""
-        self._hold = self.position_at(t_s).copy()
-        self._hold_yaw = self.global_ref.sample(t_s).yaw_rad
+    def _global_sample(self, t_s: float) -> Setpoint:
+        """The plan at the fleet's (possibly warped) plan time, velocity and acceleration by
+        the chain rule (timewarp.py)."""
+        tau, rate, rate_dot = self.fleet.warp.at(t_s)
+        if rate == 1.0 and rate_dot == 0.0:
+            return self.global_ref.sample(t_s)
+        sp = self.global_ref.sample(tau)
+        return Setpoint(t_s, sp.pos_ned_m, sp.vel_ned_m_s * rate,
+                        sp.acc_ned_m_s2 * rate * rate + sp.vel_ned_m_s * rate_dot, sp.yaw_rad)
 
-    def thaw(self, paused_s: float) -> None:
-        """The plan resumes ``paused_s`` later: the global reference shifts by it, and the
-        local trajectory (planned on the old mission clock) is dropped."""
-        self.global_ref = shifted(self.global_ref, paused_s)
+    def shift(self, shift_s: float) -> None:
+        """The plan resumes ``shift_s`` later; the old-clock local trajectory is dropped."""
+        self.global_ref = shifted(self.global_ref, shift_s)
         self._local = None
-
-    def _hold_setpoint(self, t_s: float) -> Setpoint:
-        zero = np.zeros(3)
-        return Setpoint(t_s, self._hold.copy(), zero, zero.copy(), self._hold_yaw)
 
 
 class Bridge:

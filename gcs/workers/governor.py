@@ -13,13 +13,13 @@ Rule (:class:`GovernorLogic`, pure; shared-clock seconds, metres):
 * **resume** once every lag has been below ``resume_lag_m`` and the supervisor idle for
   ``resume_hold_s`` in a row (hysteresis: no pause/resume chatter).
 
-While paused (:class:`Governor`) every vehicle holds its reference point at the pause instant
-(zero velocity and acceleration: plan time stands still for the whole fleet, so the plan's
-geometry between vehicles is kept), and the moving obstacles — scripted on plan time — stand
-still too. On resume the mission clock gets a higher epoch with the offset grown by the pause
-(``swarm/<fleet>/mission/clock``: the workers re-shift their references), the ground station
-re-shifts the global references and the leg waits, and the fleet returns to the workers'
-trajectories once they are fresh again (the bridge's hold-off).
+To pause, plan time ramps down to rest for the whole fleet at once (:mod:`gcs.workers.timewarp`:
+every vehicle decelerates along its plan, so at each instant the fleet stands in the plan's
+own verified geometry for one plan time), on the global plan; the moving obstacles — scripted
+on plan time — stand at the plan time of rest. On resume plan time ramps up again; the mission
+clock gets a higher epoch with its offset grown by the shift (``swarm/<fleet>/mission/clock``:
+the workers re-shift their references), the leg waits follow the offset, and the fleet returns
+to the workers' trajectories once they are fresh again (the bridge's hold-off).
 """
 
 from __future__ import annotations
@@ -96,12 +96,13 @@ class Governor:
     """Runs :class:`GovernorLogic` on the link's loop for a planned mission.
 
     ``lags(t_s)`` gives each active vehicle's tracking lag [m]; ``safety_active()`` the
-    supervisor's state; ``freeze(t_s)`` / ``resume(paused_s)`` act on the mission (hold every
-    reference at the plan instant / shift the mission clock by the pause)."""
+    supervisor's state; ``freeze(t_s)`` / ``resume(t_s) -> shift_s`` act on the mission (plan
+    time ramps down to rest for the whole fleet / ramps up again, the mission clock shifted by
+    the returned seconds)."""
 
     def __init__(self, clock, lags: Callable[[float], dict[int, float]],
                  safety_active: Callable[[], bool], freeze: Callable[[float], None],
-                 resume: Callable[[float], None], params: GovernorParams | None = None) -> None:
+                 resume: Callable[[float], float], params: GovernorParams | None = None) -> None:
         self.clock, self.lags, self.safety_active = clock, lags, safety_active
         self.freeze, self.resume = freeze, resume
         self.logic = GovernorLogic(params or GovernorParams())
@@ -128,9 +129,9 @@ class Governor:
             self.freeze(t_s)
         elif action is Action.RESUME:
             pause = self.pauses[-1]
-            pause.duration_s = t_s - pause.t_s
-            log.warning("governor: mission clock resumed after %.1f s", pause.duration_s)
-            self.resume(pause.duration_s)
+            pause.duration_s = self.resume(t_s)  # the shift the mission clock took
+            log.warning("governor: mission clock resumed at t=%.1f s, %.1f s behind", t_s,
+                        pause.duration_s)
         return action
 
     def start(self) -> None:

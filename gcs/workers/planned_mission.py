@@ -306,15 +306,16 @@ class PlannedMission:
             return out
 
         def freeze(t_s: float) -> None:
-            bridge.fleet.freeze(t_s)
-            obstacles.hold_at_s = t_s
+            bridge.fleet.stop(t_s)
+            obstacles.hold_at_s = bridge.fleet.warp.rest_time_s()  # the plan time of rest
 
-        def resume(paused_s: float) -> None:
-            self.offset_s += paused_s
+        def resume(t_s: float) -> float:
+            shift = bridge.fleet.restart(t_s)
+            self.offset_s += shift
             self._epoch += 1
             beacon.start(MissionClock(self.offset_s, epoch=self._epoch))
             obstacles.offset_s, obstacles.hold_at_s = self.offset_s, None
-            bridge.fleet.thaw(paused_s)
+            return shift
 
         return Governor(link.clock, lags, self.safety_active, freeze, resume,
                         self.governor_params)
