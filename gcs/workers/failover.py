@@ -311,6 +311,9 @@ class WorkerSupervisor:
                 p.record["resumed_after_s"] = round(resumed - p.detected_s, 3)
                 p.record["latency_s"] = round(resumed - p.last_tick_s, 3)
                 self._pending.remove(p)
+                log.info("failover of worker %s done: trajectories from %s %.3f s after its "
+                         "last report", p.record["worker"], sorted(p.record["taken_over_by"]),
+                         p.record["latency_s"])
 
     def _restart(self, name: str) -> None:
         if len(self.restarts) >= self.max_restarts:
