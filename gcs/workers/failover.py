@@ -19,8 +19,9 @@ On a failure it computes a new assignment over the live workers
 (:func:`gcs.workers.assignment.rebalance`: the failed worker's vehicles go to the least loaded
 survivors, loads within one), publishes it with the next epoch — every worker loads the whole
 fleet's plan, so the new owner plans them at its next tick — and hands it to the bridge. A
-worker whose process exited or lost its token is restarted (``WorkerPool.restart``, at most
-``max_restarts`` times); the replacement rejoins from the bus and, like a failed worker that
+worker whose process has exited is restarted (``WorkerPool.restart``, at most
+``max_restarts`` times; a hung one — stalled, or its token lapsed while its process lives —
+is not: it may come back); the replacement rejoins from the bus and, like a failed worker that
 recovers, gets vehicles back once it has ticked steadily for :data:`READMIT_S`.
 
 Each failure is a record in ``pool.failovers`` (shared seconds): ``t_detected_s``, ``worker``,
@@ -226,8 +227,8 @@ class WorkerSupervisor:
                 self._record(w, now, {})
             if now - self._published_s >= REPUBLISH_S:
                 self._publish()
-        for w in failed:
-            if self.restart and w.failed is not Reason.STALLED and w.process is not None:
+        for w in failed:  # a hung process (stalled, or its token lapsed) may come back
+            if self.restart and w.process is not None and w.process.proc.poll() is not None:
                 self._restart(w.name)
 
     def _member(self, w: WorkerWatch) -> bool:

@@ -217,3 +217,34 @@ def test_a_bad_worker_name_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert "--name 'a/b' must be 1-64 characters" in err
+
+
+def test_only_an_exited_process_is_restarted_a_hung_one_may_come_back():
+    import subprocess
+    import sys
+
+    from gcs.workers.processes import WorkerProcess
+
+    g = Ground()
+    procs = {n: subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+             for n in ("w0", "w1")}
+    try:
+        for n, proc in procs.items():
+            g.sup._watch[n].process = WorkerProcess([], proc, Path("/dev/null"), n)
+        g.sup.restart = True
+        restarted: list[str] = []
+        g.sup._restart = restarted.append  # the pool's side effect, recorded
+        g.run(1.0, ("w0", "w1"))
+        g.tokens["w1"].close()  # its token lapsed, its process lives (hung, e.g. SIGSTOP)
+        g.run(0.1, ("w0",))
+        assert [r["reason"] for r in g.pool.failovers] == ["liveliness"]
+        assert restarted == []
+        procs["w0"].kill()
+        procs["w0"].wait(5.0)
+        g.run(0.1, ())
+        assert [r["reason"] for r in g.pool.failovers] == ["liveliness", "exited"]
+        assert restarted == ["w0"]
+    finally:
+        for proc in procs.values():
+            proc.kill()
+            proc.wait(5.0)
