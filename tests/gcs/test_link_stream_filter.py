@@ -1,12 +1,13 @@
-"""The stream's setpoint-filter hook over loopback UDP to a raw pymavlink peer: the filter sees
+"""The stream's setpoint-filter hook, on the virtual clock and in-memory network of
+test_link_stream's rig, to a scripted pymavlink peer: the filter sees
 every sampled and hold setpoint and its answer is what goes out; a filtered answer the fence
 refuses is refused like any sample (the vehicle holds)."""
 
 import numpy as np
-from link_testing import run
 from test_link_stream import next_setpoints, report_position, rig, xyz
 
 from gcs.model.trajectory import Setpoint
+from gcs.testing import run
 
 
 def test_filter_sees_every_setpoint_and_its_answer_is_sent():
