@@ -52,7 +52,7 @@ from gcs.model.vehicle import LandedState
 from gcs.runtime.members import FleetMembers
 from gcs.runtime.operator import InterruptLatch, Operator, Press
 from gcs.runtime.supervisor import SimSupervisor
-from gcs.safety.supervisor import SafetySupervisor
+from gcs.safety.supervisor import SafetySupervisor, SupervisorParams
 from gcs.workers.planned_mission import PlannedMission, make_mission
 
 log = logging.getLogger("gcs.fly")
@@ -198,7 +198,11 @@ class Flight:
     def _start_safety(self, link: GroundLink, sysids: list[int]) -> None:
         """The safety supervisor (gcs.safety, docs/safety.md) on every streamed setpoint, from
         the takeoff to the end; a lost vehicle leaves it (it is the planners' keep-out)."""
-        self.safety = SafetySupervisor(link, sysids, self.scenario.separation)
+        # With a governor (the planned mission) hold-all stops plan time for the whole fleet;
+        # the straight-leg runner has none, so there the supervisor brakes.
+        governed = isinstance(self.mission, PlannedMission)
+        self.safety = SafetySupervisor(link, sysids, self.scenario.separation,
+                                       SupervisorParams(brake_on_hold_all=not governed))
         self.safety.on_hold_all(lambda event: log.warning(
             "safety: hold-all at t=%.1f s (%s): %s", event.t_s, event.reason,
             list(event.sysids)))

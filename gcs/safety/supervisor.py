@@ -54,6 +54,10 @@ class SupervisorParams:
     clear_hold_s: float = 0.5  # an override ends after the filter left it alone this long
     command_timeout_s: float = 1.0  # a vehicle no setpoint was sampled for this long: ignored
     latency_s: float = 0.0  # added to every telemetry age (link latency t_s does not see)
+    # Hold-all brakes the predictable vehicles itself. A mission with a time governor sets
+    # this False: the governor stops plan time for the whole fleet along its plan (stale
+    # vehicles included), which a brake of the fresh vehicles alone would not.
+    brake_on_hold_all: bool = True
 
 
 @dataclass
@@ -196,7 +200,7 @@ class SafetySupervisor:
         self.last_result = res
         self.stats.observe(now_s, res, self.spec.pairwise_min_ratio(res.pos_pred_ned_m)[0])
         u = res.u_ned_m_s2
-        if self._hold_all is not None:
+        if self._hold_all is not None and p.brake_on_hold_all:
             u = braking_acceleration(res.vel_pred_ned_m_s, b.a_max_m_s2,
                                      self.link.stream.period_s)
             changed = np.ones(len(ids), bool)

@@ -189,3 +189,30 @@ def test_stale_vehicle_far_from_everyone_does_not_escalate():
     command(link, 2.0, targets)
     sup.step(2.0)
     assert not sup.holding_all
+
+
+def test_governed_hold_all_only_signals_and_leaves_the_setpoints_to_the_governor():
+    """With brake_on_hold_all=False (a mission whose governor stops plan time for the whole
+    fleet) a stale vehicle near others makes the supervisor active and calls its listeners,
+    but it brakes nobody: the setpoints pass unchanged."""
+    params = SupervisorParams(stale_timeout_s=0.5, brake_on_hold_all=False)
+    link, sup = rig({1: ([0, 0, -5], [1.0, 0, 0]), 2: ([0, 4, -5], [0, -1.0, 0]),
+                     3: ([0, 8, -5], [0, 0, 0])}, params)
+    held = []
+    sup.on_hold_all(held.append)
+    targets = {s: point(0, [5, 4 * (s - 1), -5]) for s in (1, 2, 3)}
+    command(link, 0.0, targets)
+    sup.step(0.0)
+    t = 0.6
+    link.telemetry.snaps[1] = snap(1, t, [0.6, 0, -5], [1.0, 0, 0])
+    link.telemetry.snaps[2] = snap(2, t, [0, 3.4, -5], [0, -1.0, 0])
+    command(link, t, targets)
+    sup.step(t)
+    assert [h.sysids for h in held] == [(3,)]
+    assert sup.holding_all
+    assert sup.active  # the governor pauses on this
+    assert sup.overridden() == []
+    out = command(link, t + 0.01, targets)
+    for s in (1, 2, 3):
+        np.testing.assert_array_equal(out[s].pos_ned_m, targets[s].pos_ned_m)
+        np.testing.assert_array_equal(out[s].acc_ned_m_s2, targets[s].acc_ned_m_s2)
