@@ -32,6 +32,7 @@ import numpy as np
 
 from gcs.bench.mpc_peers import CvxpyDpp, cvxpy_rebuilt
 from gcs.bench.stats import MAX, MEDIAN, percentiles
+from gcs.config.loader import default_separation
 from gcs.errors import UserError
 from gcs.local_planning.apf import shape_of
 from gcs.local_planning.blend import LocalPlanner
@@ -112,7 +113,8 @@ def _run(count: int, seconds: float, record: int, batched: bool = True,
     refs = [_reference(s, seconds) for s in slots]
     fixed = _static(slots) if static else []
     shapes = tuple(shape_of(o.pos_ned_m, o.radius_m, o.height_m) for o in fixed)
-    planners = [LocalPlanner(vehicle_id=i, static_obstacles=shapes) for i in range(count)]
+    spec = default_separation()  # the scenario default: the bench has no TOML
+    planners = [LocalPlanner(spec, vehicle_id=i, static_obstacles=shapes) for i in range(count)]
     for planner in planners[:1]:
         planner.solver.record = record > 0  # vehicle 0's QPs are replayed through the peers
     dt = 1.0 / CONTROL_HZ

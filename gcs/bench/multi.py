@@ -28,20 +28,20 @@ import time
 import numpy as np
 
 from gcs.bench.stats import MEDIAN, OnEmpty, percentiles
+from gcs.config.loader import default_separation
 from gcs.global_planning.multi.cells import CellSeparation, build_multi_grid
 from gcs.global_planning.multi.heuristic import DistanceCache
 from gcs.global_planning.multi.prioritized import MultiPlan, MultiPlanner, plan_prioritized
 from gcs.global_planning.multi.timing import Parametrisation, path_knots, trajectories
 from gcs.global_planning.multi.verify import verify
 from gcs.model.geometry import Cylinder
-from gcs.model.separation import SeparationSpec
 from gcs.model.world import Bounds, World
 
 RES_M = 0.5
 MARGIN_M = 0.15
 CEILING_M = 12.0
 VMAX_M_S = 2.0
-SPEC = SeparationSpec()
+SPEC = default_separation()  # the scenario default (bench forests have no TOML)
 
 
 def forest_world(rng: np.random.Generator, width_m: float, n_trees: int) -> World:

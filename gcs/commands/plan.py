@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
         if name not in ("rrt", "mrrt"):
             raise UserError(f"--iterations applies to rrt and mrrt, not {name}")
         overrides["iterations"] = args.iterations
-    clearance = scenario.separation.vehicle_radius_m + scenario.planning.margin_m
+    clearance = scenario.separation.clearance_m(scenario.planning.margin_m)
     try:
         planner = make_planner(name, **overrides)
         problem = PlanningProblem(

@@ -18,7 +18,7 @@ import numpy as np
 from gcs.config import build, checks
 from gcs.config.errors import ScenarioError
 from gcs.config.schema import INVALID, Issue, join
-from gcs.config.spec import ROOT
+from gcs.config.spec import ROOT, SEPARATION
 from gcs.config.types import ClockSpec, PhaseKind, PlanningSpec, Scenario
 from gcs.model.separation import SeparationSpec
 from gcs.model.world import World
@@ -36,6 +36,13 @@ def _read(path: Path) -> dict:
         raise ScenarioError(path, [Issue("", f"not UTF-8 text: {exc.reason}")]) from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(path, [Issue("", f"TOML syntax error: {exc}")]) from None
+
+
+def default_separation() -> SeparationSpec:
+    """The separation spec of a scenario whose TOML omits ``[separation]``: the schema's
+    defaults (``gcs/config/spec.py``: radius 0.25 m, horizontal 0.8 m, vertical 1.5 m; see
+    docs/scenarios.md). The only default spec in the code: planners and runtime take one."""
+    return SeparationSpec(**SEPARATION.check({}, "separation", []))
 
 
 def _separation(d: dict, issues: list[Issue]) -> SeparationSpec | None:

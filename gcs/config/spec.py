@@ -131,7 +131,9 @@ SEPARATION = Table({
     "vertical_m": Field(Num(gt=0),
                         "minimum vertical distance when horizontally closer (downwash)",
                         default=1.5, unit="m"),
-}, doc="the one separation rule used by the loader, planners, MPC and verifier")
+}, doc="the one separation rule used by the loader, planners, MPC and verifier (its geometry: "
+       "gcs/model/separation.py); these defaults apply where the TOML omits a field and are "
+       "the only default spec in the code (gcs.config.loader.default_separation)")
 
 PLANNING = Table({
     "voxel_m": Field(Num(gt=0, le=0.5), "occupancy voxel edge", default=0.25, unit="m"),

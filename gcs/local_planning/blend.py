@@ -64,14 +64,18 @@ def finite_obstacle(o: ObstacleObservation) -> bool:
 
 
 class LocalPlanner:
-    """MPC + APF for one vehicle. ``step`` never raises on numeric input (see mpc.py)."""
+    """MPC + APF for one vehicle. ``step`` never raises on numeric input (see mpc.py).
 
-    def __init__(self, mpc: MpcParams | None = None, apf: ApfParams | None = None,
-                 spec: SeparationSpec | None = None, static_obstacles: tuple[Shape, ...] = (),
+    ``spec`` is required: the neighbour planes keep exactly this separation (no default)."""
+
+    def __init__(self, spec: SeparationSpec, mpc: MpcParams | None = None,
+                 apf: ApfParams | None = None, static_obstacles: tuple[Shape, ...] = (),
                  vehicle_id: int | None = None) -> None:
+        if not isinstance(spec, SeparationSpec):
+            raise TypeError(f"LocalPlanner needs a SeparationSpec, got {type(spec).__name__}")
         self.mpc_params = mpc or MpcParams()
         self.apf_params = apf or ApfParams()
-        self.spec = spec or SeparationSpec()
+        self.spec = spec
         self.vehicle_id = vehicle_id
         self.solver = MpcSolver(self.mpc_params)
         self.field = PotentialField(self.apf_params, static_obstacles)

@@ -221,7 +221,7 @@ class FleetStep:
         if max(len(x) for x in self.obstacles):
             pos, vel, radius, height, pad = _obstacle_arrays(self.obstacles, self._shared_obstacles)
             centre = pos[:, :, None, :] + vel[:, :, None, :] * t_rel[None, None, :, None]
-            clearance = spec.vehicle_radius_m + p.obstacle_margin_m
+            clearance = spec.clearance_m(p.obstacle_margin_m)
             n, b = obstacle_planes(p_veh[:, None], centre, radius, height, clearance)
             dist = (n * p_veh[:, None]).sum(axis=-1) - b + clearance
             dist[pad] = np.inf

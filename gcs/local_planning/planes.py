@@ -6,17 +6,19 @@ position from the obstacle's predicted position:
 * **Obstacles** (sphere, or vertical cylinder standing on its base) are predicted at constant
   velocity from their observed state. With c_k the closest point of the predicted solid to the
   vehicle's predicted position p̂_k, n_k = unit(p̂_k − c_k) and b_k = n_kᵀ c_k + d, where
-  d = vehicle radius + margin. For a sphere this is n_kᵀ o_k + (r_obs + r_veh + margin): the
-  plane tangent to the safety sphere, exactly Fig 4. Since n_k supports the convex solid at
-  c_k, every point on the allowed side is at least d from the solid.
+  d = ``SeparationSpec.clearance_m(margin)`` (vehicle radius + margin). For a sphere this is
+  n_kᵀ o_k + (r_obs + r_veh + margin): the plane tangent to the safety sphere, exactly Fig 4.
+  Since n_k supports the convex solid at c_k, every point on the allowed side is at least d
+  from the solid.
 * **Neighbours** (reciprocal): each vehicle takes half the separation. With q̂_k the neighbour's
   prediction (its published trajectory, else constant velocity), the plane passes at half the
   separation beyond the midpoint: n_kᵀ p_k ≥ n_kᵀ (p̂_k + q̂_k)/2 + s/2. If both vehicles keep
   their half, n_kᵀ (p_k − q_k) ≥ s. The separation spec's cylinder (horizontal_m, or vertical_m
   when horizontally closer — downwash) becomes one plane: a *vertical* plane with horizontal
-  normal and s = horizontal_m when the pair is side by side (d_h/horizontal ≥ |d_z|/vertical),
-  a *horizontal* plane with normal ±z and s = vertical_m when stacked. Either plane alone implies
-  ``SeparationSpec.ratio ≥ 1``.
+  normal and s = horizontal_m when the pair is side by side, a *horizontal* plane with normal ±z
+  and s = vertical_m when stacked (``SeparationSpec.stacked`` picks the dominant term,
+  ``dominant_m`` of the spec inflated by the neighbour margin gives s). Either plane alone
+  implies ``SeparationSpec.ratio ≥ 1``.
 
 Everything is vectorised over (candidates, steps); at most ``max_planes`` candidates (the
 nearest by plane margin) get a plane, so the QP's sparsity stays fixed.
@@ -182,7 +184,7 @@ def neighbour_planes(p_veh: np.ndarray, q_nb: np.ndarray, spec: SeparationSpec,
     d = p - q_nb
     d_n, d_e, d_d = d[..., 0], d[..., 1], d[..., 2]
     d_h = np.hypot(d_n, d_e)
-    stacked = np.abs(d_d) / spec.vertical_m > d_h / spec.horizontal_m
+    stacked = spec.stacked(d_h, d_d)
     flat_bad = d_h < _EPS  # horizontally coincident: ±FALLBACK_NORMAL (north) by tie sign
     safe = np.where(flat_bad, 1.0, d_h)
     # Stacked: (0, 0, ±1); else the horizontal unit vector of d.
@@ -190,7 +192,7 @@ def neighbour_planes(p_veh: np.ndarray, q_nb: np.ndarray, spec: SeparationSpec,
     normal[..., 0] = np.where(stacked, 0.0, np.where(flat_bad, sign[..., None], d_n / safe))
     normal[..., 1] = np.where(stacked | flat_bad, 0.0, d_e / safe)
     normal[..., 2] = np.where(stacked, np.where(d_d >= 0, 1.0, -1.0), 0.0)
-    sep = np.where(stacked, spec.vertical_m, spec.horizontal_m) + margin_m
+    sep = spec.inflated(margin_m).dominant_m(stacked)
     mid = 0.5 * (p + q_nb)
     offset = np.einsum("...i,...i->...", normal, mid) + 0.5 * sep
     return normal, offset
@@ -351,7 +353,7 @@ def build_planes(p_veh: np.ndarray, t_now_s: float, dt_s: float,
     parts: list[Candidates] = []
     if obstacles:
         centre, radius, height = predict_obstacles(obstacles, t_rel)
-        clearance = spec.vehicle_radius_m + obstacle_margin_m
+        clearance = spec.clearance_m(obstacle_margin_m)
         n, b = obstacle_planes(p_veh, centre, radius, height, clearance)
         # Range from the solid's surface: n·(p − closest point) = plane margin + clearance.
         dist = np.einsum("mki,ki->mk", n, p_veh) - b + clearance

@@ -52,7 +52,7 @@ def plan_landing_spots(positions_ned_m: np.ndarray, separation: SeparationSpec,
     + ``margin_m`` apart. ``preferred_ne_m`` (N, 2) defaults to straight below each vehicle."""
     pos = np.asarray(positions_ned_m, float).reshape(-1, 3)
     want = pos[:, :2] if preferred_ne_m is None else np.asarray(preferred_ne_m, float)
-    gap = separation.horizontal_m + margin_m
+    gap = separation.inflated(margin_m).horizontal_m
     spots = np.full((len(pos), 2), np.nan)
     placed: list[np.ndarray] = []
     for k in np.argsort(-pos[:, 2], kind="stable"):  # lowest (largest down) first

@@ -95,7 +95,7 @@ class LocalWorker:
         # Cylinders and spheres repel through their observations (below); the field keeps
         # only the shapes that have none, so each static shape is counted once.
         field_only = tuple(s for s in static_obstacles if not isinstance(s, Cylinder | Sphere))
-        self.planners = {v: LocalPlanner(self.mpc_params, apf, spec, field_only, v)
+        self.planners = {v: LocalPlanner(spec, self.mpc_params, apf, field_only, v)
                          for v in self.vehicle_ids}
         # Wide enough for the planes and for the field (range from the surface ≥ this gap).
         self._near_m = max(self.mpc_params.plane_range_m, (apf or ApfParams()).obstacle_range_m)

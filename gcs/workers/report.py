@@ -1,10 +1,11 @@
 """What was flown: separation and clearance from the recorded telemetry (pure).
 
-* ``min_separation_ratio`` — the separation spec's metric (≥ 1: horizontally ≥ horizontal_m
-  apart, or vertically ≥ vertical_m when closer — downwash) over every pair and sample.
-* ``min_contact_ratio`` — the physical no-collision criterion: the same metric with the
-  horizontal extent shrunk to touching rotors, 2 × vehicle_radius_m (the downwash height kept).
-  ≥ 1 means no two vehicles touched and none flew in another's downwash column.
+* ``min_separation_ratio`` — the separation spec's metric (:meth:`SeparationSpec.ratio`; ≥ 1:
+  horizontally ≥ horizontal_m apart, or vertically ≥ vertical_m when closer — downwash) over
+  every pair and sample.
+* ``min_contact_ratio`` — the physical no-collision criterion: the metric of
+  :meth:`SeparationSpec.contact` (horizontal extent shrunk to touching rotors). ≥ 1 means no
+  two vehicles touched and none flew in another's downwash column.
 * ``min_static_clearance_m`` — distance of airborne vehicle centres (down < −airborne_m) to the
   nearest static obstacle surface; ≥ vehicle_radius_m means no contact.
 * ``min_moving_clearance_m`` — distance of vehicle centres to each moving obstacle's solid
@@ -24,10 +25,11 @@ from gcs.model.world import World
 AIRBORNE_M = 0.3
 
 
-def _pair_ratio(pos: np.ndarray, horizontal_m: float, vertical_m: float) -> tuple[float, int]:
-    """Smallest pairwise metric over (T, N, 3) samples (NaN rows ignored) and its sample index."""
+def _pair_ratio(pos: np.ndarray, spec: SeparationSpec) -> tuple[float, int]:
+    """Smallest pairwise ``spec`` metric over (T, N, 3) samples (NaN rows ignored) and its
+    sample index."""
     d = pos[:, :, None, :] - pos[:, None, :, :]
-    r = np.maximum(np.hypot(d[..., 0], d[..., 1]) / horizontal_m, np.abs(d[..., 2]) / vertical_m)
+    r = spec.offset_ratio(d)
     n = pos.shape[1]
     r[:, np.arange(n), np.arange(n)] = np.inf
     r = np.where(np.isnan(r), np.inf, r)
@@ -47,12 +49,13 @@ def flight_report(t_s: np.ndarray, pos_ned_m: np.ndarray, spec: SeparationSpec, 
            "min_moving_clearance_m": math.inf}
     if len(t) == 0:
         return out
+    contact = spec.contact()
     for start in range(0, len(t), chunk):
         part = pos[start:start + chunk]
-        r, k = _pair_ratio(part, spec.horizontal_m, spec.vertical_m)
+        r, k = _pair_ratio(part, spec)
         if r < out["min_separation_ratio"]:
             out["min_separation_ratio"], out["worst_separation_t_s"] = r, float(t[start + k])
-        c, _ = _pair_ratio(part, 2 * spec.vehicle_radius_m, spec.vertical_m)
+        c, _ = _pair_ratio(part, contact)
         out["min_contact_ratio"] = min(out["min_contact_ratio"], c)
     flat = pos.reshape(-1, 3)
     known = np.all(np.isfinite(flat), axis=1)

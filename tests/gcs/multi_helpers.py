@@ -11,7 +11,7 @@ from gcs.model.separation import SeparationSpec
 from gcs.model.world import Bounds, World
 
 RES = 0.5
-SPEC = SeparationSpec()
+SPEC = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
 TICK_S = 0.5
 
 

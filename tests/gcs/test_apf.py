@@ -17,8 +17,10 @@ from gcs.local_planning.params import ApfForm, ApfParams, LocalPlanningParamErro
 from gcs.local_planning.planes import NeighbourObservation
 from gcs.local_planning.qp import OCTAGON
 from gcs.model.geometry import Box, Cylinder, Sphere
+from gcs.model.separation import SeparationSpec
 from gcs.model.trajectory import Trajectory
 
+SPEC = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
 
 @pytest.mark.parametrize("form", list(ApfForm))
 @pytest.mark.parametrize("dis", [0.2, 0.5, 0.9])
@@ -121,7 +123,7 @@ def test_ranges_checked_against_slot_spacing():
 def _hold_at_slot(neighbour_offsets, start_offset, steps=60, apf=None):
     """Closed loop on the linear model: one vehicle at its slot among fixed neighbours."""
     slot = np.array([0.0, 0.0, -5.0])
-    planner = LocalPlanner(apf=apf, vehicle_id=0)
+    planner = LocalPlanner(SPEC, apf=apf, vehicle_id=0)
     ref = Trajectory.hold(0.0, slot, duration_s=100.0)
     nbs = [NeighbourObservation(i + 1, slot + off, np.zeros(3),
                                 Trajectory.hold(0.0, slot + off, 100.0))

@@ -73,7 +73,7 @@ def test_waypoint_set_violating_separation(tmp_path):
 @given(pts=st.lists(st.tuples(st.floats(-4, 4), st.floats(0, 6)), min_size=2, max_size=8))
 def test_separation_check_agrees_with_the_spec(pts):
     """The loader's check rejects a pattern exactly when the spec's min ratio is below 1."""
-    spec = SeparationSpec()
+    spec = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
     slots = place_pattern(np.array(pts), "+E", np.zeros(3))
     issues: list = []
     check_separation(slots, spec, "p", str, issues)

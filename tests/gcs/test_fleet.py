@@ -19,8 +19,10 @@ from gcs.local_planning.model import DoubleIntegrator
 from gcs.local_planning.params import MpcParams
 from gcs.local_planning.planes import NeighbourObservation, NeighbourTable, ObstacleObservation
 from gcs.local_planning.reference import sample_many
+from gcs.model.separation import SeparationSpec
 from gcs.model.trajectory import Trajectory
 
+SPEC = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
 DT_S = 0.05
 TOL = 1e-9  # far below OSQP's eps (1e-3): the two paths solve the same QPs
 
@@ -63,8 +65,8 @@ def test_plan_many_equals_step_per_vehicle(mixed):
     refs, x = _scenario()
     count = len(refs)
     ids = [10 + v for v in range(count)]
-    single = [LocalPlanner(vehicle_id=i) for i in ids]
-    batch = [LocalPlanner(vehicle_id=i) for i in ids]
+    single = [LocalPlanner(SPEC, vehicle_id=i) for i in ids]
+    batch = [LocalPlanner(SPEC, vehicle_id=i) for i in ids]
     model = DoubleIntegrator(DT_S)
     published = [None] * count
     planes_seen = 0
@@ -107,8 +109,8 @@ def test_plan_many_equals_step_per_vehicle(mixed):
 
 def test_plan_many_without_obstacles_or_neighbours_tracks_like_step():
     refs, x = _scenario(3)
-    single = [LocalPlanner(vehicle_id=v) for v in range(3)]
-    batch = [LocalPlanner(vehicle_id=v) for v in range(3)]
+    single = [LocalPlanner(SPEC, vehicle_id=v) for v in range(3)]
+    batch = [LocalPlanner(SPEC, vehicle_id=v) for v in range(3)]
     for tick in range(3):
         t = tick * DT_S
         got = plan_many(batch, t, x[:, :3], x[:, 3:], refs)
@@ -121,11 +123,11 @@ def test_plan_many_without_obstacles_or_neighbours_tracks_like_step():
 
 def test_plan_many_rejects_mixed_parameters_and_lengths():
     refs, x = _scenario(2)
-    mixed = [LocalPlanner(), LocalPlanner(MpcParams(horizon_steps=10))]
+    mixed = [LocalPlanner(SPEC), LocalPlanner(SPEC, MpcParams(horizon_steps=10))]
     with pytest.raises(ValueError, match="same MpcParams"):
         plan_many(mixed, 0.0, x[:, :3], x[:, 3:], refs)
     with pytest.raises(ValueError, match="2 planners but 1 references"):
-        plan_many([LocalPlanner(), LocalPlanner()], 0.0, x[:, :3], x[:, 3:], refs[:1])
+        plan_many([LocalPlanner(SPEC), LocalPlanner(SPEC)], 0.0, x[:, :3], x[:, 3:], refs[:1])
 
 
 def test_sample_references_equals_sample_many():
@@ -145,8 +147,8 @@ def test_coincident_vehicles_get_opposite_tie_normals_as_in_step():
     planes oppositely, in the batch exactly as in the per-vehicle call."""
     ref = _ref([0.0, 0.0, -3.0], [0.0, 0.5, 0.0], 20)
     x = np.tile(np.r_[ref.pos_ned_m[0], ref.vel_ned_m_s[0]], (2, 1))
-    single = [LocalPlanner(vehicle_id=v) for v in (3, 8)]
-    batch = [LocalPlanner(vehicle_id=v) for v in (3, 8)]
+    single = [LocalPlanner(SPEC, vehicle_id=v) for v in (3, 8)]
+    batch = [LocalPlanner(SPEC, vehicle_id=v) for v in (3, 8)]
     table = NeighbourTable.build([NeighbourObservation(v, x[i, :3], x[i, 3:])
                                   for i, v in enumerate((3, 8))], 0.0, 0.1, 20)
     got = plan_many(batch, 0.0, x[:, :3], x[:, 3:], [ref, ref], (), table)

@@ -20,7 +20,7 @@ from gcs.runtime.operator import (
     plan_landing_spots,
 )
 
-SEP = SeparationSpec()
+SEP = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
 
 
 def test_min_jerk_derivatives_match_finite_differences():

@@ -36,7 +36,7 @@ pytestmark = pytest.mark.integration
 
 SHARED_FIRST, PER_FIRST = 80, 84  # instances (sysid = instance + 1): distinct from other tests
 ORIGIN = GeodeticPosition(47.397742, 8.545594, 488.0)  # sim-vehicle's default --origin
-SEP = SeparationSpec()
+SEP = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
 FENCE = Bounds([-20, -20, -10], [20, 20, 0.5])
 
 

@@ -18,7 +18,7 @@ from gcs.model.trajectory import Trajectory
 from gcs.model.world import MovingObstacle, PathMode
 
 CONTROL_DT_S = 0.05  # 20 Hz MPC, as the worker runs it
-SPEC = SeparationSpec()
+SPEC = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
 
 
 def _line(start, end, t0_s, duration_s):
@@ -47,7 +47,7 @@ def _safe_distance():
 def test_crossing_obstacle_avoided_with_safety_distance_on_linear_model(apf_on):
     ref = _line([-5, 0, -2], [15, 0, -2], 0.0, 20.0)  # 1 m/s; at x = 5 when t = 10
     obstacle = _crossing_obstacle(0.0)  # at (5, 0) when t = 10
-    planner = LocalPlanner(apf=ApfParams(enabled=apf_on))
+    planner = LocalPlanner(SPEC, apf=ApfParams(enabled=apf_on))
     model = DoubleIntegrator(CONTROL_DT_S)
     x = np.r_[ref.pos_ned_m[0], ref.vel_ned_m_s[0]]
     min_dist, planes_seen, fallbacks = np.inf, 0, 0
@@ -79,7 +79,7 @@ def test_crossing_obstacle_avoided_on_sim_vehicle_dynamics():
     t0 = bank.t_s
     ref = _line([-5, 0, -2], [10, 0, -2], t0, 15.0)  # at x = 5 at t0 + 10
     obstacle = _crossing_obstacle(t0)
-    planner = LocalPlanner()
+    planner = LocalPlanner(SPEC)
     substeps = 5  # the link re-samples the newest plan at 100 Hz
     min_dist, fallbacks = np.inf, 0
     for _ in range(int(13 / CONTROL_DT_S)):
@@ -104,7 +104,7 @@ def test_crossing_obstacle_avoided_on_sim_vehicle_dynamics():
 def test_two_vehicles_head_on_each_swerve_about_half():
     ra = _line([-6, 0.05, -3], [6, 0.05, -3], 0.0, 12.0)
     rb = _line([6, -0.05, -3], [-6, -0.05, -3], 0.0, 12.0)
-    pa, pb = LocalPlanner(vehicle_id=1), LocalPlanner(vehicle_id=2)
+    pa, pb = LocalPlanner(SPEC, vehicle_id=1), LocalPlanner(SPEC, vehicle_id=2)
     model = DoubleIntegrator(CONTROL_DT_S)
     xa = np.r_[ra.pos_ned_m[0], ra.vel_ned_m_s[0]]
     xb = np.r_[rb.pos_ned_m[0], rb.vel_ned_m_s[0]]

@@ -50,7 +50,7 @@ def test_segment_distance_is_a_tight_lower_bound(a, b, k):
 
 
 def test_separation_rule_is_downwash_cylinder():
-    spec = SeparationSpec()
+    spec = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
     origin = np.zeros(3)
     assert spec.ratio(origin, [0.8, 0, 0]) >= 1.0  # horizontally far enough
     assert spec.ratio(origin, [0.5, 0, -1.5]) >= 1.0  # stacked, vertically far enough

@@ -27,7 +27,7 @@ def test_vehicle_avoids_a_scripted_obstacle_crossing_its_path():
     hit = verify(trajectories(0.0, TICK_S, path_knots(grid, [blind.paths[0].cells]),
                               Parametrisation.EXACT), SPEC, world)
     assert [c.obstacle for c in hit.clearance_violations] == ["ball"]
-    layer = ObstacleLayer.build(grid, world.moving, SPEC.vehicle_radius_m, 0.0, 0.0, TICK_S, 80)
+    layer = ObstacleLayer.build(grid, world.moving, SPEC.clearance_m(0.0), 0.0, TICK_S, 80)
     seeing = plan_prioritized(grid, sep(), starts, goals, obstacles=layer)
     assert seeing.status is MultiStatus.SOLVED
     trajs = trajectories(0.0, TICK_S, path_knots(grid, [seeing.paths[0].cells]),

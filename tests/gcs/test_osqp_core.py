@@ -15,8 +15,10 @@ from gcs.local_planning.blend import LocalPlanner
 from gcs.local_planning.model import DoubleIntegrator
 from gcs.local_planning.osqp_core import OsqpCore, OsqpPath
 from gcs.local_planning.planes import NeighbourObservation, ObstacleObservation
+from gcs.model.separation import SeparationSpec
 from gcs.model.trajectory import Trajectory
 
+SPEC = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
 
 def _closed_loop(planner: LocalPlanner, ticks: int = 40):
     """A vehicle passing a crossing sphere and a neighbour: planes appear, turn (Ax updates)."""
@@ -38,14 +40,14 @@ def _closed_loop(planner: LocalPlanner, ticks: int = 40):
 
 
 def test_installed_osqp_takes_the_extension_path():
-    assert LocalPlanner().solver._solver.path is OsqpPath.EXTENSION
+    assert LocalPlanner(SPEC).solver._solver.path is OsqpPath.EXTENSION
 
 
 def test_public_fallback_gives_the_same_plans(monkeypatch):
-    direct = _closed_loop(LocalPlanner(vehicle_id=1))
+    direct = _closed_loop(LocalPlanner(SPEC, vehicle_id=1))
     # An osqp whose extension object lacks a method we call: detection must fall back.
     monkeypatch.setattr(osqp_core, "_EXT_METHODS", (*osqp_core._EXT_METHODS, "no_such_call"))
-    planner = LocalPlanner(vehicle_id=1)
+    planner = LocalPlanner(SPEC, vehicle_id=1)
     assert planner.solver._solver.path is OsqpPath.PUBLIC
     public = _closed_loop(planner)
     assert sum(p.stats.matrix_updated for p in direct) >= 1  # the Ax path was exercised

@@ -12,7 +12,7 @@ from gcs.model.geometry import Cylinder
 from gcs.model.separation import SeparationSpec
 from gcs.model.world import Bounds, MovingObstacle, PathMode, World
 
-SPEC = SeparationSpec()
+SPEC = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
 WORLD = World(Bounds(np.array([-20.0, -20, -10]), np.array([20.0, 20, 0])))
 
 

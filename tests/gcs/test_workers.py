@@ -38,7 +38,7 @@ from gcs.workers.plan_file import PlanFileError, load_references, save_reference
 from gcs.workers.processes import split_ids
 from gcs.workers.report import flight_report
 
-SPEC = SeparationSpec()
+SPEC = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
 
 
 def _line(start, end, t0, duration, samples=41):

@@ -92,8 +92,7 @@ class CellSeparation:
             raise ValueError(f"resolution_m must be > 0, got {self.resolution_m!r}")
         if not (math.isfinite(self.margin_m) and self.margin_m >= 0):
             raise ValueError(f"separation margin_m must be ≥ 0, got {self.margin_m!r}")
-        h = (self.spec.horizontal_m + self.margin_m) / self.resolution_m
-        v = (self.spec.vertical_m + self.margin_m) / self.resolution_m
+        h, v = self.spec.inflated(self.margin_m).cylinder_in(self.resolution_m)
         rh = math.ceil(h + 2 * math.sqrt(2))
         rz = math.ceil(v + 2)
         object.__setattr__(self, "h_cells", h)
@@ -200,7 +199,7 @@ def grid_from_voxels(voxels: VoxelGrid) -> MultiGrid:
 def move_inflation_m(spec: SeparationSpec, resolution_m: float, margin_m: float) -> float:
     """Obstacle inflation that makes every grid move clear by ``vehicle_radius_m``: a point of a
     move is within (√3/2)·resolution of one of its ends, and distance is 1-Lipschitz."""
-    return spec.vehicle_radius_m + margin_m + 0.5 * SQRT3 * resolution_m
+    return spec.clearance_m(margin_m) + 0.5 * SQRT3 * resolution_m
 
 
 def build_multi_grid(world: World, spec: SeparationSpec, resolution_m: float = 0.5,

@@ -150,8 +150,8 @@ def _plan_leg(grid: MultiGrid, sep: CellSeparation, scenario: Scenario, b: _Buil
     hold_ticks = math.ceil(hold_s / tick_s) + 2
     horizon = 3 * reach + 100 + hold_ticks
     spec = scenario.separation
-    obstacles = ObstacleLayer.build(grid, scenario.world.moving, spec.vehicle_radius_m,
-                                    scenario.planning.margin_m, t_path, tick_s,
+    obstacles = ObstacleLayer.build(grid, scenario.world.moving,
+                                    spec.clearance_m(scenario.planning.margin_m), t_path, tick_s,
                                     horizon)
     plan: MultiPlan = plan_prioritized(grid, sep, starts, goals, obstacles=obstacles,
                                        time_budget_s=time_budget_s, horizon=horizon,

@@ -129,10 +129,11 @@ class ObstacleLayer:
         return cls({}, frozenset(), 0)
 
     @classmethod
-    def build(cls, grid: MultiGrid, moving: Sequence[MovingObstacle], vehicle_radius_m: float,
-              margin_m: float, t0_s: float, tick_s: float, horizon_ticks: int,
+    def build(cls, grid: MultiGrid, moving: Sequence[MovingObstacle], clearance_m: float,
+              t0_s: float, tick_s: float, horizon_ticks: int,
               samples_per_tick: int = 4) -> ObstacleLayer:
-        """Reserve ``moving`` for ``horizon_ticks`` ticks of ``tick_s`` s from ``t0_s``."""
+        """Reserve ``moving`` for ``horizon_ticks`` ticks of ``tick_s`` s from ``t0_s``, keeping
+        vehicle centres ``clearance_m`` (``SeparationSpec.clearance_m(margin)``) from them."""
         if not moving or horizon_ticks <= 0:
             return cls.empty()
         if horizon_ticks >= 1 << TICK_BITS:
@@ -143,7 +144,7 @@ class ObstacleLayer:
         flats, ticks, blocks = [], [], []
         for ob in moving:
             step_m = ob.speed_m_s * tick_s / samples_per_tick
-            pad = vehicle_radius_m + margin_m + 0.5 * SQRT3 * res + 0.5 * step_m
+            pad = clearance_m + 0.5 * SQRT3 * res + 0.5 * step_m
             n_s = samples_per_tick
             times = t0_s + tick_s * np.arange(horizon_ticks * n_s + 1) / n_s
             for k in range(horizon_ticks):

@@ -1,13 +1,14 @@
 """Independent check of a multi-vehicle plan: sample every trajectory densely, measure.
 
 Reports the minimum pairwise separation in the separation spec's metric
-(``max(d_h/horizontal_m, |d_z|/vertical_m)``, ≥ 1 means separated), the minimum clearance of
+(:meth:`SeparationSpec.offset_ratio`, ≥ 1 means separated), the minimum clearance of
 any vehicle centre from the static obstacles (exact primitives) and from the moving obstacles at
 their position at the sample time, and every offending pair / vehicle with its worst time.
-Between samples the metric can change at most by ``lipschitz · dt/2`` (from the sampled relative
-speeds), reported as ``min_ratio_lower_bound``. Per vehicle it also reports the maxima of the
-flown curve (speed, acceleration, jerk; :func:`motion_limits`) and, given vmax / amax, which
-vehicles exceed them. It uses only :mod:`gcs.model`, not the planner.
+Between samples the metric can change at most by ``lipschitz · dt/2``
+(:meth:`SeparationSpec.ratio_rate_bound` of the sampled speeds), reported as
+``min_ratio_lower_bound``. Per vehicle it also reports the maxima of the flown curve (speed,
+acceleration, jerk; :func:`motion_limits`) and, given vmax / amax, which vehicles exceed them.
+It uses only :mod:`gcs.model`, not the planner.
 """
 
 from __future__ import annotations
@@ -190,8 +191,7 @@ def _pairwise(pos: np.ndarray, times: np.ndarray, spec: SeparationSpec, chunk: i
     for lo in range(0, s, chunk):
         p = pos[:, lo:lo + chunk]  # (n, c, 3)
         d = p[:, None] - p[None, :]  # (n, n, c, 3)
-        r = np.maximum(np.hypot(d[..., 0], d[..., 1]) / spec.horizontal_m,
-                       np.abs(d[..., 2]) / spec.vertical_m)
+        r = spec.offset_ratio(d)
         arg = r.argmin(axis=2)
         val = np.take_along_axis(r, arg[..., None], axis=2)[..., 0]
         better = val < best
@@ -238,7 +238,7 @@ def verify(trajs: Sequence[Trajectory], spec: SeparationSpec, world: World, *,
         vel = np.diff(pos, axis=1) / np.diff(times)[None, :, None]
         vh = float(np.hypot(vel[..., 0], vel[..., 1]).max())
         vz = float(np.abs(vel[..., 2]).max())
-        lip = max(2 * vh / spec.horizontal_m, 2 * vz / spec.vertical_m)
+        lip = spec.ratio_rate_bound(vh, vz)
     else:
         lip = 0.0
     lower = min_ratio - lip * sample_dt_s / 2
