@@ -28,6 +28,7 @@ when the TOML omits a field; ``gcs.config.spec.default_separation()``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -69,14 +70,14 @@ class SeparationSpec:
 
         ``a_ned_m`` and ``b_ned_m`` broadcast against each other (..., 3). ≥ 1 means separated.
         """
-        return self.offset_ratio(np.asarray(a_ned_m, float) - np.asarray(b_ned_m, float))
+        return self.offset_ratio(np.subtract(a_ned_m, b_ned_m, dtype=float))
 
     def pairwise_min_ratio(self, points_ned_m: np.ndarray) -> tuple[float, int, int]:
         """Smallest separation ratio among all pairs of (M, 3) points, with the pair's indices."""
-        p = np.asarray(points_ned_m, float)
+        p = np.asarray(points_ned_m)  # ratio() computes in float64
         m = len(p)
         if m < 2:
-            return float("inf"), -1, -1
+            return math.inf, -1, -1
         r = self.ratio(p[:, None, :], p[None, :, :])
         r[np.arange(m), np.arange(m)] = np.inf
         flat = int(np.argmin(r))
