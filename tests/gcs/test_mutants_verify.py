@@ -229,10 +229,9 @@ def test_worst_time_of_the_worst_pair():
 def test_pairwise_chunks_give_the_same_minima_and_sample_indices():
     rng = np.random.default_rng(3)
     pos = rng.normal(0, 2, (4, 23, 3))
-    times = np.arange(23) * 0.1
-    one, at_one = _pairwise(pos, times, SPEC, 1)
-    big, at_big = _pairwise(pos, times, SPEC, 1000)
-    five, at_five = _pairwise(pos, times, SPEC, 5)
+    one, at_one = _pairwise(pos, SPEC, 1)
+    big, at_big = _pairwise(pos, SPEC, 1000)
+    five, at_five = _pairwise(pos, SPEC, 5)
     for i in range(4):
         for j in range(4):
             if i == j:
@@ -348,3 +347,108 @@ def test_motion_limits_are_checked_when_given():
     free = verify([a, b], SPEC, WORLD)
     assert free.limits.violations == ()
     assert free.ok
+
+
+# -- second round: the survivors of the first mutation run ---------------------------------------
+
+def _numeric_piece(tr: Trajectory, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Acceleration at both ends and the jerk of piece k, from ``positions_at`` alone: a
+    central second difference is exact on a cubic (no 4th derivative), and the acceleration is
+    linear in the piece, so two interior points give its ends (rounding ~1e-10 here)."""
+    t0, t1 = tr.t_s[k], tr.t_s[k + 1]
+    h = t1 - t0
+    e = 0.01 * h
+
+    def acc(u: float) -> np.ndarray:
+        t = t0 + u * h
+        p = tr.positions_at(np.array([t - e, t, t + e]))
+        return (p[0] - 2 * p[1] + p[2]) / e**2
+
+    a1, a3 = acc(0.25), acc(0.75)
+    return 1.5 * a1 - 0.5 * a3, 1.5 * a3 - 0.5 * a1, (a3 - a1) / (0.5 * h)
+
+
+def test_motion_maxima_match_a_numeric_oracle_on_uneven_pieces():
+    rng = np.random.default_rng(11)
+    t = np.cumsum(np.r_[0.0, rng.uniform(0.4, 1.6, 5)])
+    tr = Trajectory(t, rng.normal(0, 2, (6, 3)), rng.normal(0, 2, (6, 3)),
+                    rng.normal(0, 1, (6, 3)))
+    pieces = [_numeric_piece(tr, k) for k in range(5)]
+    acc_max = max(max(np.linalg.norm(a0), np.linalg.norm(a1)) for a0, a1, _ in pieces)
+    jerk_max = max(np.linalg.norm(j) for _, _, j in pieces)
+    jump_max = max(np.linalg.norm(pieces[k + 1][0] - pieces[k][1]) for k in range(4))
+    # speed bound: per piece, the largest of 65 evenly spaced (numeric) speeds + |acc|·h/128
+    speed = []
+    for k, (a0, a1, _) in enumerate(pieces):
+        h = t[k + 1] - t[k]
+        u = np.linspace(0, 1, 65)
+        e = 1e-5 * h
+        tt = t[k] + u * h
+        v = (tr.positions_at(tt + e) - tr.positions_at(tt - e)) / (2 * e)
+        # the samples at u = 0 / 1 sit on a joint: take the one-sided velocity there
+        v[0] = (tr.positions_at(tt[:1] + e) - tr.positions_at(tt[:1]))[0] / e
+        v[-1] = (tr.positions_at(tt[-1:]) - tr.positions_at(tt[-1:] - e))[0] / e
+        slack = max(np.linalg.norm(a0), np.linalg.norm(a1)) * h / 128
+        speed.append(np.linalg.norm(v, axis=1).max() + slack)
+    lim = motion_limits([tr])
+    assert lim.max_acc_m_s2[0] == pytest.approx(acc_max, rel=1e-6)
+    assert lim.max_jerk_m_s3[0] == pytest.approx(jerk_max, rel=1e-6)
+    assert lim.max_acc_jump_m_s2[0] == pytest.approx(jump_max, rel=1e-6)
+    # one-sided differences at the ends: error ≈ e·|acc|/2 ≈ 1e-5 m/s here
+    assert lim.max_speed_m_s[0] == pytest.approx(max(speed), abs=1e-4)
+    assert lim.max_acc_feedforward_m_s2[0] == pytest.approx(
+        np.linalg.norm(tr.acc_ned_m_s2, axis=1).max(), rel=1e-12)
+
+
+def test_pairwise_ties_keep_the_first_sample_across_chunks():
+    pos = np.zeros((3, 9, 3))
+    pos[1, :, 0] = 0.4  # the same offset at every sample
+    pos[2, :, 0] = 5.0
+    best, at = _pairwise(pos, SPEC, 1)
+    assert best[0, 1] == 0.4 / 0.8
+    assert at.tolist() == [[0, 0, 0]] * 3
+
+
+def test_conflict_is_strictly_below_one_minus_the_tolerance():
+    """ratio 0.5 exactly (0.25 m apart, horizontal 0.5 m) against tolerance 0.5."""
+    spec = SeparationSpec(0.25, 0.5, 1.0)
+    a, b = line([0, 0, -2], [1.0, 0, 0]), line([0, 0.25, -2], [1.0, 0, 0])
+    v = verify([a, b], spec, WORLD, tolerance=0.5)
+    assert v.min_ratio == 0.5
+    assert v.conflicts == ()
+    assert v.ok
+    assert len(verify([a, b], spec, WORLD, tolerance=0.4999).conflicts) == 1
+
+
+def test_two_samples_already_give_a_rate_bound():
+    a = line([0, 0, -2], [2.0, 0, 0], t1=0.1, n=2)
+    b = line([0, 3, -2], [0.0, 0, 0], t1=0.1, n=2)
+    v = verify([a, b], SPEC, WORLD, sample_dt_s=0.1)
+    assert v.n_samples == 2
+    assert v.min_ratio_lower_bound == pytest.approx(v.min_ratio - (2 * 2.0 / 0.8) * 0.1 / 2)
+
+
+def test_clearance_exactly_the_required_one_is_no_violation():
+    """0.75 m from the axis of a 0.5 m tree or from a 0.5 m ball's centre: 0.25 m exactly."""
+    tree = Cylinder(np.array([0.0, 0.0]), 0.5, z_top_ned_m=-12.0)
+    ball = MovingObstacle("ball", 0.5, np.array([[20.0, 0.0, -3.0]]), 0.0, PathMode.STOP)
+    world = World(WORLD.bounds, (tree,), (ball,))
+    past_tree = line([-5, 0.75, -3], [1.0, 0, 0], n=21)  # at x = 0 exactly at t = 5
+    by_ball = line([20.75, 0, -3], [0.0, 0, 0], n=21)
+    v = verify([past_tree, by_ball], SPEC, world, sample_dt_s=0.5)
+    assert v.min_static_clearance_m == 0.25
+    assert v.min_moving_clearance_m == 0.25
+    assert v.clearance_violations == ()
+    assert v.ok
+    tight = verify([past_tree, by_ball], SPEC, world, sample_dt_s=0.5,
+                   required_clearance_m=0.25 + 1e-9)
+    assert [(c.vehicle, c.obstacle) for c in tight.clearance_violations] == [(0, "static"),
+                                                                             (1, "ball")]
+
+
+def test_moving_clearance_ties_report_the_first_time():
+    ball = MovingObstacle("ball", 0.5, np.array([[0.0, 0.0, -3.0]]), 0.0, PathMode.STOP)
+    world = World(WORLD.bounds, (), (ball,))
+    parked = line([0.6, 0, -3], [0.0, 0, 0], t0=2.0, t1=6.0)
+    v = verify([parked], SPEC, world, sample_dt_s=0.5)
+    assert [c.t_s for c in v.clearance_violations] == [2.0]

@@ -13,6 +13,7 @@ It uses only :mod:`gcs.model`, not the planner.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -183,8 +184,9 @@ class Verification:
         }
 
 
-def _pairwise(pos: np.ndarray, times: np.ndarray, spec: SeparationSpec, chunk: int):
-    """Per pair, the minimum ratio over all samples and its sample index."""
+def _pairwise(pos: np.ndarray, spec: SeparationSpec, chunk: int):
+    """Per pair, the minimum ratio over all (n, s, 3) samples and its first sample index,
+    ``chunk`` samples at a time (the result does not depend on ``chunk``)."""
     n, s, _ = pos.shape
     best = np.full((n, n), np.inf)
     at = np.zeros((n, n), np.int64)
@@ -223,16 +225,15 @@ def verify(trajs: Sequence[Trajectory], spec: SeparationSpec, world: World, *,
     pos = np.stack([t.positions_at(times) for t in trajs])  # (n, s, 3)
     n, s, _ = pos.shape
     chunk = max(1, int(4_000_000 // max(n * n, 1)))
-    best, at = _pairwise(pos, times, spec, chunk)
+    best, at = _pairwise(pos, spec, chunk)
     flat = int(np.argmin(best))
     i, j = divmod(flat, n)
-    min_ratio = float(best[i, j]) if n > 1 else float("inf")
+    min_ratio = float(best[i, j])  # +inf for one vehicle: the diagonal is +inf
     conflicts = []
-    if n > 1:
-        ii, jj = np.nonzero(np.triu(best < 1.0 - tolerance, 1))
-        for a, b in zip(ii.tolist(), jj.tolist(), strict=True):
-            conflicts.append(PairConflict(a, b, float(times[at[a, b]]), float(best[a, b])))
-        conflicts.sort(key=lambda c: c.ratio)
+    ii, jj = np.nonzero(np.triu(best < 1.0 - tolerance, 1))
+    for a, b in zip(ii.tolist(), jj.tolist(), strict=True):
+        conflicts.append(PairConflict(a, b, float(times[at[a, b]]), float(best[a, b])))
+    conflicts.sort(key=lambda c: c.ratio)
     # Lipschitz bound of the metric between samples.
     if s > 1:
         vel = np.diff(pos, axis=1) / np.diff(times)[None, :, None]
@@ -245,14 +246,13 @@ def verify(trajs: Sequence[Trajectory], spec: SeparationSpec, world: World, *,
     # Clearance from static obstacles (exact primitives).
     viol: list[ClearanceViolation] = []
     pts = pos.reshape(-1, 3)
-    static = world.static_distance(pts).reshape(n, s) if world.obstacles else np.full((n, s),
-                                                                                      np.inf)
+    static = world.static_distance(pts).reshape(n, s)  # +inf without obstacles
     min_static = float(static.min())
     for v in np.flatnonzero(static.min(axis=1) < need).tolist():
         k = int(static[v].argmin())
         viol.append(ClearanceViolation(v, "static", float(times[k]), float(static[v, k])))
     # Moving obstacles at their own position at each sample time.
-    min_moving = float("inf")
+    min_moving = math.inf
     for ob in world.moving:
         worst = np.full(n, np.inf)
         worst_t = np.zeros(n)
@@ -268,7 +268,7 @@ def verify(trajs: Sequence[Trajectory], spec: SeparationSpec, world: World, *,
     oob = tuple(np.flatnonzero(~inside.all(axis=1)).tolist())
     return Verification(
         min_ratio=min_ratio, min_ratio_pair=(min(i, j), max(i, j)) if n > 1 else (-1, -1),
-        min_ratio_t_s=float(times[at[i, j]]) if n > 1 else float("nan"),
+        min_ratio_t_s=float(times[at[i, j]]) if n > 1 else math.nan,
         min_ratio_lower_bound=lower, min_static_clearance_m=min_static,
         min_moving_clearance_m=min_moving, required_clearance_m=need,
         conflicts=tuple(conflicts), clearance_violations=tuple(viol), out_of_bounds=oob,
