@@ -1,0 +1,338 @@
+"""Tests that kill mutmut's surviving mutants of gcs/local_planning/planes.py
+(docs/mutation.md): observations, the empty plane set and its margins, tie signs, obstacle
+prediction, the shortlist, slot keeping, selection, neighbour planes and build_planes' paths.
+Expected values are worked out by hand from the documented rules."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs.local_planning.planes import (
+    FALLBACK_NORMAL,
+    INCUMBENT_BONUS_M,
+    NEIGHBOUR_KEY_BASE,
+    NO_KEY,
+    Candidates,
+    NeighbourObservation,
+    NeighbourTable,
+    ObstacleObservation,
+    PlaneSet,
+    assign_slots,
+    build_planes,
+    neighbour_planes,
+    obstacle_planes,
+    predict_neighbours,
+    predict_obstacles,
+    select_planes,
+    shortlist,
+    slots_for,
+    tie_signs,
+)
+from gcs.model.separation import SeparationSpec
+from gcs.model.trajectory import Trajectory
+from gcs.model.world import MovingObstacle, PathMode
+
+SPEC = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
+
+
+def test_observation_of_a_moving_obstacle():
+    ob = MovingObstacle("c", 0.7, np.array([[0.0, 0, 0], [10.0, 0, 0]]), 2.0, PathMode.STOP,
+                        height_m=3.0)
+    o = ObstacleObservation.of(ob, 1.5)
+    assert o.pos_ned_m == pytest.approx([3.0, 0, 0])
+    assert o.vel_ned_m_s == pytest.approx([2.0, 0, 0], abs=1e-6)
+    assert (o.radius_m, o.height_m) == (0.7, 3.0)
+    sphere = ObstacleObservation.of(MovingObstacle("s", 0.4, np.zeros((1, 3)), 0.0), 0.0)
+    assert sphere.height_m is None
+    assert ObstacleObservation(np.zeros(3), np.zeros(3), 1.0).height_m is None
+
+
+def test_empty_plane_set_is_inactive_writable_and_unshared():
+    ps = PlaneSet.empty(3, 2)
+    assert ps.normals.shape == (3, 2, 3)
+    assert np.array_equal(ps.normals, np.broadcast_to(FALLBACK_NORMAL, (3, 2, 3)))
+    for name in ("offsets", "clearances"):
+        assert getattr(ps, name).shape == (3, 2)
+        assert not getattr(ps, name).any()
+    assert ps.anchors.shape == (3, 2, 3)
+    assert not ps.anchors.any()
+    for name in ("active", "reusable"):
+        flag = getattr(ps, name)
+        assert flag.dtype == bool
+        assert flag.shape == (3, 2)
+        assert not flag.any()
+    assert ps.keys.dtype == np.int64
+    assert ps.keys.tolist() == [NO_KEY, NO_KEY]
+    ps.normals[0, 0] = [0.0, 1.0, 0.0]  # writable, and not FALLBACK_NORMAL itself
+    assert FALLBACK_NORMAL.tolist() == [1.0, 0.0, 0.0]
+    ps.offsets[0, 0] = 5.0
+    ps.active[0, 0] = True
+    assert ps.clearances[0, 0] == 0.0  # offsets and clearances are separate arrays
+    assert not ps.reusable[0, 0]  # so are active and reusable
+
+
+def test_margins_are_n_dot_p_minus_b_on_active_slots_and_inf_elsewhere():
+    ps = PlaneSet.empty(2, 2)
+    ps.normals[:, 0] = [0.0, 1.0, 0.0]
+    ps.offsets[:, 0] = [1.0, 2.0]
+    ps.active[:, 0] = True
+    pos = np.array([[0.0, 3.0, 0.0], [5.0, 1.0, 0.0]])
+    m = ps.margins(pos)
+    assert m.tolist() == [[2.0, np.inf], [-1.0, np.inf]]
+
+
+def test_tie_signs_are_antisymmetric_by_id():
+    assert tie_signs(5, np.array([3, 5, 8])).tolist() == [-1.0, -1.0, 1.0]
+    assert tie_signs(None, np.array([0, 2])).tolist() == [1.0, 1.0]
+    assert tie_signs(-1, np.array([-1, 0])).tolist() == [-1.0, 1.0]
+
+
+def test_predict_obstacles_at_constant_velocity():
+    obs = [ObstacleObservation(np.array([1.0, 2, -3]), np.array([1.0, 0, -0.5]), 0.5),
+           ObstacleObservation(np.array([0.0, 0, 0]), np.array([0.0, 2, 0]), 1.5, 4.0)]
+    centre, radius, height = predict_obstacles(obs, np.array([0.5, 1.0, 2.0]))
+    assert centre.shape == (2, 3, 3)
+    assert centre[0].tolist() == [[1.5, 2, -3.25], [2.0, 2, -3.5], [3.0, 2, -4.0]]
+    assert centre[1].tolist() == [[0, 1.0, 0], [0, 2.0, 0], [0, 4.0, 0]]
+    assert radius.tolist() == [0.5, 1.5]
+    assert np.isnan(height[0])
+    assert height[1] == 4.0
+    c0, r0, h0 = predict_obstacles([], np.array([0.5, 1.0]))
+    assert (c0.shape, r0.shape, h0.shape) == ((0, 2, 3), (0,), (0,))
+
+
+def test_shortlist_keeps_the_smallest_in_order_ties_to_the_lower_index():
+    assert shortlist(np.array([5.0, 1, 3, 1, 0]), 3).tolist() == [1, 3, 4]
+    assert shortlist(np.array([2.0, 2, 2, 2]), 2).tolist() == [0, 1]
+    assert shortlist(np.array([[4.0, 3, 2, 1], [1.0, 2, 3, 4]]), 2).tolist() == [[2, 3], [0, 1]]
+
+
+def test_slots_keep_incumbents_and_fill_the_first_free():
+    prev = [7, NO_KEY, 9, NO_KEY]
+    assert slots_for([9, 3, 5], prev) == [2, 0, 1]
+    assert slots_for([7, 9], prev) == [0, 2]
+    assert slots_for([], prev) == []
+    assert slots_for([4, 5, 6, 7], prev) == [1, 2, 3, 0]
+    got = assign_slots(np.array([9, 3, 5]), np.array(prev))
+    assert got.dtype == np.int64
+    assert got.tolist() == [2, 0, 1]
+
+
+def _candidates(margins_m: list[float], distance_m: list[float], keys: list[int]) -> Candidates:
+    """M candidates over 2 steps, planes n = +x, b = −margin (vehicle at the origin)."""
+    m = len(margins_m)
+    normals = np.tile([1.0, 0, 0], (m, 2, 1))
+    offsets = -np.array(margins_m, float)[:, None] * np.ones((1, 2))
+    offsets[:, 1] += 0.5  # step 2 is 0.5 m tighter: the worst step
+    dist = np.array(distance_m, float)[:, None] * np.ones((1, 2))
+    dist[:, 0] += 1.0  # step 1 farther: the range test uses the minimum over steps
+    anchors = np.arange(m * 2 * 3, dtype=float).reshape(m, 2, 3)
+    clear = np.arange(m * 2, dtype=float).reshape(m, 2) + 10
+    reusable = np.array([k % 2 == 0 for k in range(m)])
+    return Candidates(normals, offsets, dist, anchors, clear, reusable,
+                      np.array(keys, dtype=np.int64))
+
+
+def test_select_keeps_the_smallest_worst_margins_within_range_and_copies_fields():
+    cand = _candidates([3.0, 1.0, 2.0, 0.5], [1.0, 2.0, 3.0, 7.0], [10, 11, 12, 13])
+    p = np.zeros((2, 3))
+    ps = select_planes(cand, p, max_planes=2, range_m=6.0)
+    # 13 is out of range (6 < 7); worst margins: 10 → 2.5, 11 → 0.5, 12 → 1.5: keep 11, 12
+    assert ps.keys.tolist() == [11, 12]
+    assert ps.active.all()
+    assert ps.offsets[:, 0].tolist() == [-1.0, -0.5]
+    assert ps.offsets[:, 1].tolist() == [-2.0, -1.5]
+    assert np.array_equal(ps.anchors[:, 0], cand.anchors[1])
+    assert np.array_equal(ps.anchors[:, 1], cand.anchors[2])
+    assert ps.clearances[:, 0].tolist() == cand.clearances[1].tolist()
+    assert ps.reusable[:, 0].tolist() == [False, False]
+    assert ps.reusable[:, 1].tolist() == [True, True]
+    assert np.array_equal(ps.normals[:, :2], np.swapaxes(cand.normals[[1, 2]], 0, 1))
+    # Range is inclusive and uses the nearest step: 7 → in range at range_m = 7.
+    assert 13 in select_planes(cand, p, 4, 7.0).keys.tolist()
+    assert 13 not in select_planes(cand, p, 4, 6.999).keys.tolist()
+
+
+def test_fewer_candidates_than_slots_leave_the_rest_empty():
+    cand = _candidates([1.0], [1.0], [42])
+    ps = select_planes(cand, np.zeros((2, 3)), max_planes=3, range_m=6.0)
+    assert ps.keys.tolist() == [42, NO_KEY, NO_KEY]
+    assert ps.active.tolist() == [[True, False, False]] * 2
+    none = select_planes(_candidates([1.0], [9.0], [42]), np.zeros((2, 3)), 3, 6.0)
+    assert none.keys.tolist() == [NO_KEY] * 3
+    assert not none.active.any()
+    empty = Candidates(np.zeros((0, 2, 3)), np.zeros((0, 2)), np.zeros((0, 2)),
+                       np.zeros((0, 2, 3)), np.zeros((0, 2)), np.zeros(0, bool),
+                       np.zeros(0, np.int64))
+    assert select_planes(empty, np.zeros((2, 3)), 3, 6.0).keys.tolist() == [NO_KEY] * 3
+
+
+def test_incumbent_keeps_its_slot_and_wins_near_ties_only():
+    p = np.zeros((2, 3))
+    near_tie = _candidates([1.0, 1.0 - INCUMBENT_BONUS_M / 2], [1.0, 1.0], [20, 21])
+    fresh = select_planes(near_tie, p, 1, 6.0)
+    assert fresh.keys.tolist() == [21]  # the closer one, without history
+    kept = select_planes(near_tie, p, 1, 6.0, previous_keys=np.array([20]))
+    assert kept.keys.tolist() == [20]  # the incumbent wins a near tie
+    clear_win = _candidates([1.0, 1.0 - 2 * INCUMBENT_BONUS_M], [1.0, 1.0], [20, 21])
+    assert select_planes(clear_win, p, 1, 6.0, previous_keys=np.array([20])).keys.tolist() == [21]
+    both = select_planes(near_tie, p, 2, 6.0, previous_keys=np.array([21, 20]))
+    assert both.keys.tolist() == [21, 20]  # each keeps its previous slot
+
+
+def test_neighbour_planes_side_stacked_and_coincident():
+    p = np.array([[0.0, 0.0, -5.0]])
+    q = np.array([[[0.6, 0.8, -5.0]], [[0.0, 0.0, -3.0]], [[0.0, 0.0, -7.0]],
+                  [[0.0, 0.0, -5.0]], [[0.0, 0.0, -5.0]]])
+    n, b = neighbour_planes(p, q, SPEC, 0.1, np.array([1.0, 1.0, 1.0, 1.0, -1.0]))
+    # side by side (1 m, 0 m): normal −(0.6, 0.8, 0), s = 0.8 + 0.1
+    assert n[0, 0] == pytest.approx([-0.6, -0.8, 0.0])
+    assert b[0, 0] == pytest.approx(n[0, 0] @ (0.5 * (p[0] + q[0, 0])) + 0.45)
+    # stacked, the neighbour 2 m lower (p − q = (0, 0, −2)): normal up (−z), s = 1.5 + 0.1
+    assert n[1, 0].tolist() == [0.0, 0.0, -1.0]
+    assert b[1, 0] == pytest.approx(4.0 + 0.8)  # −(−4) + (1.5 + 0.1)/2
+    assert n[2, 0].tolist() == [0.0, 0.0, 1.0]  # p − q = (0, 0, +2)
+    assert b[2, 0] == pytest.approx(-6.0 + 0.8)
+    # coincident: ±north by the tie sign, half the horizontal separation
+    assert n[3, 0].tolist() == [1.0, 0.0, 0.0]
+    assert n[4, 0].tolist() == [-1.0, 0.0, 0.0]
+    assert b[3, 0] == pytest.approx(0.45)
+    assert b[4, 0] == pytest.approx(0.45)
+    default_sign, _ = neighbour_planes(p, q[3:4], SPEC, 0.1)
+    assert default_sign[0, 0].tolist() == [1.0, 0.0, 0.0]
+
+
+def test_neighbour_plane_at_an_exact_tie_is_side_by_side():
+    """d_h/0.8 = |d_z|/1.6 (spec 0.8/1.6): not stacked, a vertical plane."""
+    spec = SeparationSpec(0.25, 0.8, 1.6)
+    n, _ = neighbour_planes(np.array([[0.0, 0, 0]]), np.array([[[0.4, 0.0, 0.8]]]), spec, 0.0)
+    assert n[0, 0].tolist() == [-1.0, 0.0, 0.0]
+
+
+def test_obstacle_planes_from_inside_a_cylinder_use_the_nearest_face():
+    """Cylinder r = 1, base at down 0, 4 m tall (top at −4); vehicles inside it."""
+    centre = np.zeros((1, 3, 3))
+    p = np.array([[0.9, 0.0, -2.0],  # nearest the side (0.1) → +north
+                  [0.0, 0.0, -3.95],  # nearest the top (0.05) → up (−z)
+                  [0.2, 0.0, -0.05]])  # nearest the base (0.05) → down (+z)
+    n, b = obstacle_planes(p, centre, np.array([1.0]), np.array([4.0]), 0.3)
+    assert n[0].tolist() == [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]
+    assert b[0] == pytest.approx([1.3, 4.3, 0.3])
+    # outside, beside and above: the clamped closest point
+    out = np.array([[3.0, 0.0, -2.0], [0.0, 0.0, -6.0], [0.0, 0.0, 1.0]])
+    n2, b2 = obstacle_planes(out, centre, np.array([1.0]), np.array([4.0]), 0.3)
+    assert n2[0].tolist() == [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]
+    assert b2[0] == pytest.approx([1.3, 4.3, 0.3])
+
+
+def test_sphere_plane_with_the_vehicle_at_the_centre_falls_back_to_north():
+    n, b = obstacle_planes(np.zeros((1, 3)), np.zeros((1, 1, 3)), np.array([0.5]),
+                           np.array([np.nan]), 0.25)
+    assert n[0, 0].tolist() == FALLBACK_NORMAL.tolist()
+    assert b[0, 0] == pytest.approx(0.75)
+
+
+def _nb(i: int, pos, vel=(0.0, 0.0, 0.0), traj: Trajectory | None = None):
+    return NeighbourObservation(i, np.array(pos, float), np.array(vel, float), traj)
+
+
+def test_neighbour_table_filters_non_finite_and_removes_by_id():
+    nbs = [_nb(1, [1, 0, -2], [1, 0, 0]), _nb(2, [np.nan, 0, -2]),
+           _nb(3, [0, 5, -2], [0, np.inf, 0]), _nb(4, [0, -3, -2])]
+    table = NeighbourTable.build(nbs, 10.0, 0.5, 3)
+    assert table.ids.dtype == np.int64
+    assert table.ids.tolist() == [1, 4]
+    assert table.t_s == 10.0
+    assert table.pos_ned_m.tolist() == [[1, 0, -2], [0, -3, -2]]
+    assert table.vel_ned_m_s.tolist() == [[1, 0, 0], [0, 0, 0]]
+    assert table.predicted_ned_m[0, :, 0].tolist() == [1.5, 2.0, 2.5]
+    assert table.without(None) is table
+    assert table.without(9) is table
+    rest = table.without(1)
+    assert rest.ids.tolist() == [4]
+    assert rest.pos_ned_m.tolist() == [[0, -3, -2]]
+    assert rest.vel_ned_m_s.tolist() == [[0, 0, 0]]
+    assert rest.predicted_ned_m.shape == (1, 3, 3)
+    assert rest.t_s == 10.0
+    empty = NeighbourTable.build([], 0.0, 0.5, 3)
+    assert empty.ids.shape == (0,)
+    assert empty.predicted_ned_m.shape == (0, 3, 3)
+
+
+def test_expired_trajectory_falls_back_to_constant_velocity():
+    t = np.array([0.0, 1.0])
+    traj = Trajectory(t, np.array([[0.0, 0, -2], [1.0, 0, -2]]), np.tile([1.0, 0, 0], (2, 1)),
+                      np.zeros((2, 3)))
+    live = predict_neighbours([_nb(1, [0, 0, -2], [0, 1, 0], traj)], np.array([0.5]), 0.0)
+    assert live[0, 0] == pytest.approx([0.5, 0, -2])
+    dead = predict_neighbours([_nb(1, [5, 0, -2], [0, 1, 0], traj)], np.array([2.5]), 2.0)
+    assert dead[0, 0].tolist() == [5.0, 0.5, -2.0]  # t_now 2 > t_end 1: constant velocity
+    at_end = predict_neighbours([_nb(1, [5, 0, -2], [0, 1, 0], traj)], np.array([1.0]), 1.0)
+    assert at_end[0, 0] == pytest.approx([1.0, 0, -2])  # not expired at its end time
+
+
+def test_trajectories_of_different_lengths_are_each_sampled():
+    t2, t3 = np.array([0.0, 2.0]), np.array([0.0, 1.0, 2.0])
+    a = Trajectory(t2, np.array([[0.0, 0, -2], [2.0, 0, -2]]), np.tile([1.0, 0, 0], (2, 1)),
+                   np.zeros((2, 3)))
+    b = Trajectory(t3, np.array([[0.0, 5, -2], [0.0, 6, -2], [0.0, 7, -2]]),
+                   np.tile([0.0, 1, 0], (3, 1)), np.zeros((3, 3)))
+    out = predict_neighbours([_nb(1, [9, 9, -9], traj=a), _nb(2, [9, 9, -9], traj=b),
+                              _nb(3, [1, 1, -1], [1, 0, 0])], np.array([1.0, 1.5]), 0.0)
+    assert np.allclose(out[0], [[1.0, 0, -2], [1.5, 0, -2]], rtol=0, atol=1e-12)
+    assert np.allclose(out[1], [[0.0, 6, -2], [0.0, 6.5, -2]], rtol=0, atol=1e-12)
+    assert out[2].tolist() == [[2.0, 1, -1], [2.5, 1, -1]]
+
+
+def test_build_planes_refuses_a_table_for_other_times_or_steps():
+    table = NeighbourTable.build([_nb(1, [1, 0, -2])], 0.0, 0.1, 3)
+    p = np.zeros((3, 3))
+    with pytest.raises(ValueError, match=r"neighbour table for t=0\.0, 3 steps does not match "
+                                         r"t=0\.5, 3 steps"):
+        build_planes(p, 0.5, 0.1, [], table, SPEC, 0.3, 0.1, 2, 6.0)
+    with pytest.raises(ValueError, match="does not match"):
+        build_planes(np.zeros((4, 3)), 0.0, 0.1, [], table, SPEC, 0.3, 0.1, 2, 6.0)
+    assert build_planes(p, 1e-10, 0.1, [], table, SPEC, 0.3, 0.1, 2, 6.0).keys.tolist()[0] \
+        == NEIGHBOUR_KEY_BASE + 1  # within 1e-9 s: the same time
+
+
+def test_build_planes_skips_its_own_id_and_keys_neighbours_and_obstacles():
+    p = np.tile([0.0, 0.0, -2.0], (3, 1))
+    nbs = [_nb(1, [1.0, 0, -2]), _nb(2, [0, 1.5, -2])]
+    mine = build_planes(p, 0.0, 0.1, [], nbs, SPEC, 0.3, 0.1, 4, 6.0, own_id=1)
+    assert sorted(k for k in mine.keys.tolist() if k != NO_KEY) == [NEIGHBOUR_KEY_BASE + 2]
+    obs = [ObstacleObservation(np.array([0.0, -2.0, -2.0]), np.zeros(3), 0.5)]
+    both = build_planes(p, 0.0, 0.1, obs, nbs, SPEC, 0.3, 0.1, 4, 6.0, own_id=7)
+    assert sorted(k for k in both.keys.tolist() if k != NO_KEY) == [
+        0, NEIGHBOUR_KEY_BASE + 1, NEIGHBOUR_KEY_BASE + 2]
+    slot = both.keys.tolist().index(0)
+    # the obstacle's plane: n = +east (away from it), b = n·closest + 0.25 + 0.3
+    assert both.normals[0, slot] == pytest.approx([0.0, 1.0, 0.0])
+    assert both.offsets[0, slot] == pytest.approx(-1.5 + 0.55)
+    assert both.clearances[0, slot] == pytest.approx(0.5 + 0.55)
+    assert both.reusable[0, slot]  # spheres are reusable
+    nb_slot = both.keys.tolist().index(NEIGHBOUR_KEY_BASE + 1)
+    assert both.clearances[0, nb_slot] == pytest.approx(0.45)  # half of 0.8 + 0.1
+    assert both.anchors[0, nb_slot] == pytest.approx([0.5, 0.0, -2.0])
+    none = build_planes(p, 0.0, 0.1, [], [], SPEC, 0.3, 0.1, 4, 6.0)
+    assert none.keys.tolist() == [NO_KEY] * 4
+
+
+def test_obstacle_range_is_measured_from_the_solid_surface():
+    """A 3 m sphere 8 m away: its surface is 5 m away, within a 6 m range."""
+    p = np.tile([0.0, 0.0, -2.0], (2, 1))
+    obs = [ObstacleObservation(np.array([8.0, 0.0, -2.0]), np.zeros(3), 3.0)]
+    assert build_planes(p, 0.0, 0.1, obs, [], SPEC, 0.3, 0.1, 2, 6.0).keys.tolist()[0] == 0
+    assert build_planes(p, 0.0, 0.1, obs, [], SPEC, 0.3, 0.1, 2, 4.9).keys.tolist()[0] == NO_KEY
+
+
+def test_many_neighbours_shortlist_picks_what_all_of_them_would():
+    rng = np.random.default_rng(5)
+    p = np.tile([0.0, 0.0, -5.0], (4, 1))
+    nbs = [_nb(10 + k, np.array([0.0, 0, -5]) + rng.uniform(-4, 4, 3)) for k in range(12)]
+    few = build_planes(p, 0.0, 0.1, [], nbs, SPEC, 0.3, 0.1, 2, 6.0)  # keep 4 of 12
+    nearest = sorted(nbs, key=lambda nb: np.linalg.norm(nb.pos_ned_m - p[0]))[:4]
+    again = build_planes(p, 0.0, 0.1, [], nearest, SPEC, 0.3, 0.1, 2, 6.0)
+    assert sorted(few.keys.tolist()) == sorted(again.keys.tolist())
+    assert np.allclose(np.sort(few.offsets, axis=1), np.sort(again.offsets, axis=1))
