@@ -135,8 +135,10 @@ def obstacle_planes(p_veh: np.ndarray, centre: np.ndarray, radius: np.ndarray,
         return sphere_planes(p_veh, centre, radius, clearance_m)
     p = np.broadcast_to(p_veh, centre.shape)  # (V, M, N, 3) batches: centre pre-broadcast
     r = radius[..., None, None]
-    # Sphere: outward normal from the centre (also right when p is inside).
-    n_sph, _ = _unit(p - centre)
+    # Sphere: outward normal from the centre (also right when p is inside); at the centre,
+    # FALLBACK_NORMAL, as in sphere_planes (so cp_sph stays on the surface).
+    n_sph, at_centre = _unit(p - centre)
+    n_sph[at_centre] = FALLBACK_NORMAL
     cp_sph = centre + r * n_sph
     # Cylinder: closest point by clamping radially and in height.
     d_ne = p[..., :2] - centre[..., :2]
@@ -165,8 +167,8 @@ def obstacle_planes(p_veh: np.ndarray, centre: np.ndarray, radius: np.ndarray,
     cp_cyl = np.where(inside[..., None], cp_in, cp_cyl)
     normal = np.where(is_cyl[..., None], n_cyl, n_sph)
     closest = np.where(is_cyl[..., None], cp_cyl, cp_sph)
-    degenerate = np.linalg.norm(normal, axis=-1) < 0.5
-    normal = np.where(degenerate[..., None], FALLBACK_NORMAL, normal)
+    # Every normal is a unit vector here: n_sph and u_ne have their fallbacks, a cylinder's
+    # n_out is only used outside it (p ≠ its closest point) and n_in is a face normal.
     offset = np.einsum("...i,...i->...", normal, closest) + clearance_m
     return normal, offset
 

@@ -336,3 +336,150 @@ def test_many_neighbours_shortlist_picks_what_all_of_them_would():
     again = build_planes(p, 0.0, 0.1, [], nearest, SPEC, 0.3, 0.1, 2, 6.0)
     assert sorted(few.keys.tolist()) == sorted(again.keys.tolist())
     assert np.allclose(np.sort(few.offsets, axis=1), np.sort(again.offsets, axis=1))
+
+
+# -- second round: the survivors of the first mutation run ---------------------------------------
+
+def test_a_sphere_among_cylinders_gets_the_sphere_rule_even_at_its_centre():
+    """One call with a sphere and a cylinder: the sphere's rows equal sphere-only planes,
+    also for a vehicle exactly at its centre (a plane r + d beyond it, along FALLBACK)."""
+    p = np.array([[3.0, 0.0, -2.0], [0.0, 0.0, -2.0], [0.5, 0.5, -2.5]])
+    centre = np.stack([np.tile([0.0, 0.0, -2.0], (3, 1)), np.tile([9.0, 9.0, 0.0], (3, 1))])
+    radius, height = np.array([1.0, 0.5]), np.array([np.nan, 4.0])
+    n, b = obstacle_planes(p, centre, radius, height, 0.3)
+    n_s, b_s = obstacle_planes(p, centre[:1], radius[:1], height[:1], 0.3)  # sphere path
+    assert np.allclose(n[0], n_s[0], rtol=0, atol=1e-15)
+    assert np.allclose(b[0], b_s[0], rtol=0, atol=1e-15)
+    assert n[0, 1].tolist() == FALLBACK_NORMAL.tolist()
+    assert b[0, 1] == pytest.approx(1.3)  # n·c + r + d, c = (0, 0, −2), n = +north
+    assert b[0, 0] == pytest.approx(1.3)
+
+
+def test_cylinder_inside_and_corner_cases_with_a_raised_base():
+    """r = 2, base at down −1, 4 m tall (top −5)."""
+    centre = np.tile([0.0, 0.0, -1.0], (1, 6, 1))
+    p = np.array([[1.9, 0.0, -2.0],  # inside, side 0.1 away (base 1.0): side
+                  [0.0, 1.9, -4.5],  # inside, side 0.1, top 0.5: side (+east)
+                  [0.5, 0.0, -4.9],  # inside, top 0.1 away: up
+                  [3.0, 0.0, -6.0],  # above the top, outside radially: the rim
+                  [3.0, 0.0, 0.0],  # below the base, outside radially: the rim
+                  [0.5, 0.0, -1.2]])  # inside, 0.2 above the base: down
+    n, b = obstacle_planes(p, centre, np.array([2.0]), np.array([4.0]), 0.3)
+    s = np.sqrt(0.5)
+    want_n = [[1, 0, 0], [0, 1, 0], [0, 0, -1], [s, 0, -s], [s, 0, s], [0, 0, 1]]
+    assert np.allclose(n[0], want_n, rtol=0, atol=1e-12)
+    # offsets n·closest + 0.3: closest (2, 0, ·), (0, 2, ·), z = −5, rim (2, 0, −5),
+    # rim (2, 0, −1), z = −1
+    want_b = [2.3, 2.3, 5.3, s * 2 + s * 5 + 0.3, s * 2 - s + 0.3, -1.0 + 0.3]
+    assert b[0] == pytest.approx(want_b)
+
+
+def test_unit_vector_threshold_is_strictly_below_eps():
+    """An offset of exactly 1e-9 m (the threshold) is still a direction."""
+    n, b = obstacle_planes(np.array([[0.0, 1e-9, 0.0]]), np.zeros((1, 1, 3)), np.array([0.5]),
+                           np.array([np.nan]), 0.25)
+    assert n[0, 0].tolist() == [0.0, 1.0, 0.0]
+    assert b[0, 0] == pytest.approx(0.75)
+
+
+def test_neighbour_plane_details():
+    p = np.array([[0.0, 0.0, -5.0]] * 3)
+    q = np.array([[[0.9, 1.2, -5.0]] * 3,  # side by side, 1.5 m: normal −(0.6, 0.8, 0)
+                  [[0.3, 0.4, -3.0]] * 3,  # stacked 2 m, 0.5 m aside: normal up, e = 0
+                  [[0.0, 0.0, -5.5]] * 3])  # stacked 0.5 m (d_z = +0.5 < 1): normal down
+    n, b = neighbour_planes(p, q, SPEC, 0.1)  # default tie signs: (M,) = 3 ones
+    assert n[0, 0] == pytest.approx([-0.6, -0.8, 0.0])
+    assert n[1, 0].tolist() == [0.0, 0.0, -1.0]
+    assert n[2, 0].tolist() == [0.0, 0.0, 1.0]
+    assert b[0, 0] == pytest.approx(-0.6 * 0.45 - 0.8 * 0.6 + 0.45)
+    n2, _ = neighbour_planes(p[:2], q[:2, :2], SPEC, 0.1)  # M = 2 neighbours, N = 2 steps
+    assert n2.shape == (2, 2, 3)
+    # 1e-9 m apart horizontally is the threshold: still a direction, not the tie sign
+    n3, _ = neighbour_planes(np.array([[1e-9, 0.0, 0.0]]), np.zeros((1, 1, 3)), SPEC, 0.0,
+                             np.array([-1.0]))
+    assert n3[0, 0].tolist() == [1.0, 0.0, 0.0]
+
+
+def test_table_arrays_are_float_and_ids_int64_even_for_integer_or_no_input():
+    table = NeighbourTable.build([_nb(1, [1, 0, -2])], 0.0, 0.5, 2)
+    int_table = NeighbourTable.build(
+        [NeighbourObservation(1, np.array([1, 0, -2]), np.array([1, 0, 0]))], 0.0, 0.5, 2)
+    assert int_table.pos_ned_m.dtype == np.float64
+    assert int_table.vel_ned_m_s.dtype == np.float64
+    assert table.ids.dtype == np.int64
+    assert NeighbourTable.build([], 0.0, 0.5, 2).ids.dtype == np.int64
+    _, radius, height = predict_obstacles(
+        [ObstacleObservation(np.zeros(3), np.zeros(3), 1, 2)], np.array([0.5]))
+    assert radius.dtype == np.float64
+    assert height.dtype == np.float64
+
+
+def test_shortlist_and_selection_break_ties_by_index_on_long_arrays():
+    """Beyond 16 entries NumPy's default sort is not stable; the rule is 'ties to the lower
+    index' (checked against sorting (value, index) pairs)."""
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        d = rng.integers(0, 3, 30).astype(float)
+        want = sorted(sorted(range(30), key=lambda i: (d[i], i))[:7])
+        assert shortlist(d, 7).tolist() == want
+    margins = [float(x) for x in rng.integers(1, 4, 24)]
+    cand = _candidates(margins, [1.0] * 24, list(range(100, 124)))
+    ps = select_planes(cand, np.zeros((2, 3)), max_planes=5, range_m=6.0)
+    order = sorted(range(24), key=lambda i: (margins[i], i))[:5]
+    assert ps.keys.tolist() == [100 + i for i in order]
+
+
+def test_build_planes_time_check_is_a_difference_with_a_strict_bound():
+    table = NeighbourTable.build([_nb(1, [1, 0, -2])], 5.0, 0.1, 4)
+    p = np.zeros((4, 3))
+    assert build_planes(p, 5.0, 0.1, [], table, SPEC, 0.3, 0.1, 2, 6.0).keys[0] != NO_KEY
+    t0 = NeighbourTable.build([_nb(1, [1, 0, -2])], 0.0, 0.1, 4)
+    assert build_planes(p, 1e-9, 0.1, [], t0, SPEC, 0.3, 0.1, 2, 6.0).keys[0] != NO_KEY
+    with pytest.raises(ValueError, match=r"t=0\.0, 4 steps does not match t=0\.5, 4 steps"):
+        build_planes(p, 0.5, 0.1, [], t0, SPEC, 0.3, 0.1, 2, 6.0)
+
+
+def test_neighbour_range_is_the_distance_between_the_two():
+    p = np.tile([-3.5, 0.0, -2.0], (2, 1))
+    far = [_nb(1, [3.5, 0.0, -2.0])]  # 7 m away
+    assert build_planes(p, 0.0, 0.1, [], far, SPEC, 0.3, 0.1, 2, 6.0).keys.tolist() == [
+        NO_KEY, NO_KEY]
+    assert build_planes(p, 0.0, 0.1, [], far, SPEC, 0.3, 0.1, 2, 7.0).keys[0] == (
+        NEIGHBOUR_KEY_BASE + 1)
+
+
+def test_only_the_nearest_neighbours_compete_for_slots():
+    """max_planes 1 → the 2 nearest are built: a stacked neighbour with the smallest plane
+    margin but third by distance gets no plane."""
+    p = np.tile([0.0, 0.0, -5.0], (2, 1))
+    nbs = [_nb(1, [0.9, 0.0, -5.0]),  # dist 0.9, margin 0.9 − 0.45 = 0.45
+           _nb(2, [0.0, 0.95, -5.0]),  # dist 0.95, margin 0.5
+           _nb(3, [0.0, 0.0, -6.0])]  # dist 1.0, stacked: margin 1.0 − 0.8 = 0.2
+    ps = build_planes(p, 0.0, 0.1, [], nbs, SPEC, 0.3, 0.1, 1, 6.0)
+    assert ps.keys.tolist() == [NEIGHBOUR_KEY_BASE + 1]
+    alone = build_planes(p, 0.0, 0.1, [], nbs[2:], SPEC, 0.3, 0.1, 1, 6.0)
+    assert alone.keys.tolist() == [NEIGHBOUR_KEY_BASE + 3]
+
+
+def test_build_planes_orients_coincident_neighbours_by_own_id():
+    p = np.tile([0.0, 0.0, -2.0], (2, 1))
+    nbs = [_nb(3, [0.0, 0.0, -2.0])]
+    lower = build_planes(p, 0.0, 0.1, [], nbs, SPEC, 0.3, 0.1, 1, 6.0, own_id=5)
+    higher = build_planes(p, 0.0, 0.1, [], nbs, SPEC, 0.3, 0.1, 1, 6.0, own_id=1)
+    assert lower.normals[0, 0].tolist() == [-1.0, 0.0, 0.0]
+    assert higher.normals[0, 0].tolist() == [1.0, 0.0, 0.0]
+
+
+def test_build_planes_passes_previous_keys_on():
+    p = np.tile([0.0, 0.0, -2.0], (2, 1))
+    nbs = [_nb(1, [1.0, 0, -2]), _nb(2, [0, 1.2, -2])]
+    first = build_planes(p, 0.0, 0.1, [], nbs, SPEC, 0.3, 0.1, 2, 6.0)
+    assert first.keys.tolist() == [NEIGHBOUR_KEY_BASE + 1, NEIGHBOUR_KEY_BASE + 2]
+    swapped = np.array(first.keys[::-1])
+    again = build_planes(p, 0.0, 0.1, [], nbs, SPEC, 0.3, 0.1, 2, 6.0, previous_keys=swapped)
+    assert again.keys.tolist() == swapped.tolist()
+    obs = [ObstacleObservation(np.array([0.0, -3.0, -2.0]), np.zeros(3), 0.5)]
+    mixed = build_planes(p, 0.0, 0.1, obs, nbs, SPEC, 0.3, 0.1, 3, 6.0)
+    keep = np.array(mixed.keys[::-1])
+    mixed2 = build_planes(p, 0.0, 0.1, obs, nbs, SPEC, 0.3, 0.1, 3, 6.0, previous_keys=keep)
+    assert mixed2.keys.tolist() == keep.tolist()
