@@ -452,3 +452,16 @@ def test_moving_clearance_ties_report_the_first_time():
     parked = line([0.6, 0, -3], [0.0, 0, 0], t0=2.0, t1=6.0)
     v = verify([parked], SPEC, world, sample_dt_s=0.5)
     assert [c.t_s for c in v.clearance_violations] == [2.0]
+
+
+def test_speed_bound_adds_each_pieces_own_slack():
+    """Piece A: y = 3t − 0.01t³ on [−1, 1], speed peak 3 m/s inside, |acc| ≤ 0.06 (slack
+    0.06·2/128). Piece B (0.1 s): brakes at a constant 29.7 m/s² from 2.97 m/s to 0 (slack
+    29.7·0.1/128). The bound is A's peak + A's slack, not the peak + B's larger slack."""
+    t = np.array([-1.0, 1.0, 1.1])
+    pos = np.array([[0.0, -2.99, -2.0], [0.0, 2.99, -2.0], [0.0, 2.99 + 0.1485, -2.0]])
+    vel = np.array([[0.0, 2.97, 0.0], [0.0, 2.97, 0.0], [0.0, 0.0, 0.0]])
+    acc = np.array([[0.0, 0.06, 0.0], [0.0, -0.06, 0.0], [0.0, -29.7, 0.0]])
+    lim = motion_limits([Trajectory(t, pos, vel, acc)])
+    assert lim.max_acc_m_s2[0] == pytest.approx(29.7, rel=1e-9)
+    assert lim.max_speed_m_s[0] == pytest.approx(3.0 + 0.06 * 2 / 128, rel=1e-9)
