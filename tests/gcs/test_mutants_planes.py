@@ -483,3 +483,10 @@ def test_build_planes_passes_previous_keys_on():
     keep = np.array(mixed.keys[::-1])
     mixed2 = build_planes(p, 0.0, 0.1, obs, nbs, SPEC, 0.3, 0.1, 3, 6.0, previous_keys=keep)
     assert mixed2.keys.tolist() == keep.tolist()
+
+
+def test_default_tie_signs_have_one_per_neighbour():
+    """M = 2 neighbours over N = 3 steps, both coincident: +north for each."""
+    n, _ = neighbour_planes(np.zeros((3, 3)), np.zeros((2, 3, 3)), SPEC, 0.1)
+    assert n.shape == (2, 3, 3)
+    assert np.array_equal(n, np.broadcast_to(FALLBACK_NORMAL, (2, 3, 3)))
