@@ -61,7 +61,7 @@ def plan_landing_spots(positions_ned_m: np.ndarray, separation: SeparationSpec,
     ≥ horizontal separation + margin + extra away."""
     pos = np.asarray(positions_ned_m, float).reshape(-1, 3)
     want = pos[:, :2] if preferred_ne_m is None else np.asarray(preferred_ne_m, float)
-    gap = separation.horizontal_m + margin_m
+    gap = separation.inflated(margin_m).horizontal_m
     spots = np.full((len(pos), 2), np.nan)
     placed: list[tuple[np.ndarray, float]] = [
         (np.asarray(c, float)[:2], gap + max(0.0, float(extra))) for c, extra in occupied]

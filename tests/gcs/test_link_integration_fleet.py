@@ -35,7 +35,7 @@ from gcs.runtime.supervisor import FleetLaunch, SimSupervisor
 pytestmark = pytest.mark.integration
 
 ORIGIN = GeodeticPosition(47.397742, 8.545594, 488.0)  # sim-vehicle's default --origin
-SEP = SeparationSpec()
+SEP = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
 FENCE = Bounds([-20, -20, -10], [20, 20, 0.5])
 
 

@@ -71,7 +71,7 @@ def test_cylinder_plane_keeps_clearance_inside_and_outside(p, base, r, h, d, see
 @settings(max_examples=80, deadline=None)
 @given(point, point, st.floats(0.0, 0.3), st.integers(0, 2**31))
 def test_reciprocal_halves_together_give_the_separation(p, q, margin, seed):
-    spec = SeparationSpec()
+    spec = SeparationSpec(0.25, 0.8, 1.5)
     # Vehicle 1 at p, vehicle 2 at q (ids orient the normal if p and q coincide).
     n_p, b_p = neighbour_planes(p[None], q[None, None], spec, margin, np.array([1.0]))
     n_q, b_q = neighbour_planes(q[None], p[None, None], spec, margin, np.array([-1.0]))
@@ -89,7 +89,7 @@ def test_reciprocal_halves_together_give_the_separation(p, q, margin, seed):
 
 
 def test_downwash_metric_picks_horizontal_plane_when_stacked():
-    spec = SeparationSpec()
+    spec = SeparationSpec(0.25, 0.8, 1.5)
     above = np.array([0.0, 0.0, -3.0])
     below = np.array([0.3, 0.0, -1.0])  # horizontally close, 2 m apart vertically
     n, b = neighbour_planes(above[None], below[None, None], spec, 0.0)
@@ -106,7 +106,7 @@ def test_vectorised_build_matches_a_per_step_loop():
     p_veh = rng.uniform(-2, 2, size=(steps, 3))
     obs = [ObstacleObservation(rng.uniform(-3, 3, 3), rng.uniform(-1, 1, 3), 0.4)
            for _ in range(3)]
-    spec = SeparationSpec()
+    spec = SeparationSpec(0.25, 0.8, 1.5)
     planes = build_planes(p_veh, 0.0, dt, obs, [], spec, 0.3, 0.1, max_planes=4, range_m=50.0)
     assert planes.active[:, :3].all()
     assert not planes.active[:, 3].any()
@@ -129,12 +129,13 @@ def test_selection_keeps_the_nearest_within_range():
     p_veh = np.zeros((steps, 3))
     obs = [ObstacleObservation(np.array([x, 0.0, 0.0]), np.zeros(3), 0.2)
            for x in (9.0, 1.0, 4.0, 2.0, 3.0, 30.0)]
-    planes = build_planes(p_veh, 0.0, 0.1, obs, [], SeparationSpec(), 0.3, 0.1,
+    planes = build_planes(p_veh, 0.0, 0.1, obs, [], SeparationSpec(0.25, 0.8, 1.5), 0.3, 0.1,
                           max_planes=3, range_m=6.0)
     assert planes.normals.shape == (steps, 3, 3)
     offsets = sorted(-planes.offsets[0])  # n = −x: offset = −(x − 0.75)
     np.testing.assert_allclose(offsets, [1.0 - 0.75, 2.0 - 0.75, 3.0 - 0.75])
-    far = build_planes(p_veh, 0.0, 0.1, obs[-1:], [], SeparationSpec(), 0.3, 0.1, 3, 6.0)
+    far = build_planes(p_veh, 0.0, 0.1, obs[-1:], [], SeparationSpec(0.25, 0.8, 1.5), 0.3, 0.1,
+                       3, 6.0)
     assert not far.active.any()
 
 
@@ -196,7 +197,7 @@ def test_neighbour_table_skips_own_id_and_bad_entries():
 DT_S = 0.1
 STEPS = 20
 T_REL = DT_S * np.arange(1, STEPS + 1)
-SPEC = SeparationSpec()
+SPEC = SeparationSpec(0.25, 0.8, 1.5)
 OB_MARGIN_M = 0.3
 NB_MARGIN_M = 0.1
 

@@ -21,7 +21,7 @@ from gcs.safety.barrier import (
     filter_accelerations,
 )
 
-SPEC = SeparationSpec()
+SPEC = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
 PARAMS = BarrierParams()
 A_MAX = PARAMS.a_max_m_s2
 

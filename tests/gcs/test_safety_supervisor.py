@@ -15,7 +15,7 @@ from gcs.model.vehicle import LandedState
 from gcs.safety.setpoints import setpoint_from_acceleration
 from gcs.safety.supervisor import SafetySupervisor, SupervisorParams
 
-SPEC = SeparationSpec()
+SPEC = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
 
 
 def snap(sysid, t_s, pos, vel):
