@@ -35,6 +35,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "fleet": ("gcs.bench.fleet", "sim-fleet real-time capacity: process per vehicle vs batched"),
     "link": ("gcs.bench.link", "100 sim vehicles: GCS CPU, setpoint jitter, latency vs pymavlink"),
     "bus": ("gcs.bench.bus", "100 vehicles x 30 Hz state fan-in over Zenoh vs raw UDP"),
+    "barrier": ("gcs.bench.barrier", "safety filter QP for 27/100 vehicles vs Clarabel, same QP"),
 }
 
 

@@ -77,7 +77,8 @@ class BarrierParams:
     """The filter's tuning (SI units; defaults and their reasons in docs/safety.md)."""
 
     a_max_m_s2: float = 3.0  # |u_i|∞: per-axis acceleration bound (the MPC's acc_down 3.0)
-    a_brake_m_s2: float = 3.0  # the pair's relative braking deceleration A (≤ 2·a_max)
+    a_brake_m_s2: float = 1.5  # the pair's relative braking deceleration A (≤ 2·a_max);
+                               # a_max/2: a vehicle's authority is shared by its pairs
     gamma_1_s: float = 5.0  # class-K gain of ḣ ≥ −γh (γ·T ≤ 1 at the filter's period T)
     range_m: float = 8.0  # rows are built for pairs closer (3D) than this, or than
                           # row_range_m when the fleet is faster (docs/safety.md)
