@@ -82,7 +82,7 @@ class BarrierParams:
     gamma_1_s: float = 5.0  # class-K gain of ḣ ≥ −γh (γ·T ≤ 1 at the filter's period T)
     range_m: float = 8.0  # rows are built for pairs closer (3D) than this, or than
                           # row_range_m when the fleet is faster (docs/safety.md)
-    margin_m: float = 0.1  # added to D: sample-and-hold and tracking between solves
+    margin_m: float = 0.25  # added to D: sample-and-hold, tracking lag (docs/safety.md)
     accel_error_m_s2: float = 1.0  # true − assumed acceleration bound over a state's age
 
     def __post_init__(self) -> None:

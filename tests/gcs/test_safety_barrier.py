@@ -11,6 +11,7 @@ import pytest
 import scipy.sparse as sp
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from scipy.optimize import linprog
 
 from gcs.model.separation import SeparationSpec
 from gcs.safety.barrier import (
@@ -108,6 +109,26 @@ def clarabel_solve(u_nom, rows, a_max):
     return str(sol.status), np.array(sol.x).reshape(n, 3)
 
 
+def best_row_margin(n, rows, a_max):
+    """max t s.t. every row holds with margin t, |u|∞ ≤ a_max (an LP, HiGHS): < 0 means the
+    rows are infeasible in the box."""
+    m = 3 * n
+    a_ub, b_ub = [], []
+    for i, j, nrm, b, *_ in rows:  # −nᵀ(u_i − u_j) + t ≤ −b
+        r = np.zeros(m + 1)
+        r[3 * i:3 * i + 3] = -nrm
+        r[3 * j:3 * j + 3] = nrm
+        r[m] = 1.0
+        a_ub.append(r)
+        b_ub.append(-b)
+    c = np.zeros(m + 1)
+    c[m] = -1.0
+    bounds = [(-a_max, a_max)] * m + [(None, 10.0)]
+    out = linprog(c, A_ub=np.array(a_ub), b_ub=np.array(b_ub), bounds=bounds, method="highs")
+    assert out.status == 0
+    return -out.fun
+
+
 # ------------------------------------------------------------------ strategies
 def fleets(n_min=2, n_max=6, spread=5.0, speed=3.0, acc_max=8.0):
     """Positions, velocities, nominal accelerations (by default beyond the 3 m/s² box too:
@@ -183,7 +204,7 @@ def test_separating_pair_is_left_alone_and_closing_pair_is_braked():
     res = filter_accelerations(pos, np.zeros((2, 3)), apart, SPEC, PARAMS)
     assert res.status is FilterStatus.CLEAR
     assert np.array_equal(res.u_ned_m_s2, apart)
-    vel = np.array([[2.0, 0, 0], [-2.0, 0, 0]])  # closing at 4 m/s, 2 m apart: h < 0
+    vel = np.array([[1.5, 0, 0], [-1.5, 0, 0]])  # closing at 3 m/s, 2 m apart: h < 0
     res = filter_accelerations(pos, vel, -apart, SPEC, PARAMS)
     assert res.status is FilterStatus.FILTERED
     assert res.active.all()
@@ -201,9 +222,7 @@ def test_osqp_answer_equals_an_interior_point_solve_of_the_qp_written_from_the_m
     rows = oracle_rows(pos, vel)
     status, u_ref = clarabel_solve(u_nom, rows, A_MAX)
     if res.status is FilterStatus.INFEASIBLE:  # the module solves its rows 1e-5 m/s² tighter
-        tight = [(i, j, nrm, b + 1e-5, *rest) for i, j, nrm, b, *rest in rows]
-        assert clarabel_solve(u_nom, tight, A_MAX)[0] in (
-            "PrimalInfeasible", "AlmostPrimalInfeasible")
+        assert best_row_margin(len(pos), rows, A_MAX) < 1e-5 + 1e-9
         return
     assume(status == "Solved")
     # OSQP eps 1e-7 with polishing, rows tightened by 1e-5 m/s²: measured differences ≤ 3e-5

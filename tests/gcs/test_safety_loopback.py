@@ -27,7 +27,8 @@ SPEC = SeparationSpec()
 
 def tlog_min_ratio(path, t_from, t_to):
     """Smallest max(d_h/0.8, |d_z|/1.5) between the two vehicles' LOCAL_POSITION_NED, vehicle
-    2 interpolated at vehicle 1's receive times within [t_from, t_to] (tlog time, s)."""
+    2 interpolated at vehicle 1's receive times within [t_from, t_to] (tlog time, s); the
+    interpolation error is ≤ v·Δt/2 between 30 Hz samples (≤ 5 cm at 3 m/s)."""
     reader = mavutil.mavlink_connection(str(path))
     track = {1: [], 2: []}
     while (m := reader.recv_match(type="LOCAL_POSITION_NED")) is not None:
@@ -66,7 +67,7 @@ def test_supervisor_stops_a_head_on_pair_apart(tmp_path, sims):  # noqa: F811
                 link.vehicle(s).set_point([0.0, -HOMES[s][1] * 1.2, -3.0])
             (await fleet.start_offboard()).raise_first()
             await asyncio.sleep(8.0)
-            assert sup.active  # still holding them apart against their commands
+            held_apart = sup.active  # still holding them apart against their commands
             for s in ids:  # back to their own sides: the supervisor lets go
                 link.vehicle(s).set_point([0.0, HOMES[s][1], -3.0])
             for _ in range(100):
@@ -81,7 +82,7 @@ def test_supervisor_stops_a_head_on_pair_apart(tmp_path, sims):  # noqa: F811
             for s in ids:
                 link.stream.disable(s)
             (await fleet.disarm()).raise_first()
-            return sup.stats.summary()
+            return sup.stats.summary(), held_apart
         finally:
             if sup is not None:
                 sup.close()
@@ -89,10 +90,11 @@ def test_supervisor_stops_a_head_on_pair_apart(tmp_path, sims):  # noqa: F811
             for sim in sims:
                 sim.stop()
 
-    summary = run(scenario(), timeout_s=90)
-    assert summary["interventions"] >= 1
-    assert summary["escalations"] == 0
-    assert summary["braking_steps"] == 0
+    summary, held_apart = run(scenario(), timeout_s=90)
     ratio, samples = tlog_min_ratio(tlog, -math.inf, math.inf)
     assert samples > 100
     assert ratio >= 1.0, (ratio, summary)
+    assert held_apart
+    assert summary["interventions"] >= 1
+    assert summary["escalations"] == 0
+    assert summary["braking_steps"] == 0

@@ -143,9 +143,11 @@ def test_override_is_released_after_the_clear_hold_and_the_episode_is_logged():
     assert log["vehicles"] == [1, 2]
     assert log["pairs"][0]["a"] == 1
     assert log["pairs"][0]["distance_m"] == 3.0
-    # 3 m apart closing at 3 m/s, D = 0.8 + 0.1 m: h = √(2A(d − D)) + ḋ
-    a = SupervisorParams().barrier.a_brake_m_s2
-    assert log["pairs"][0]["h_m_s"] == round(math.sqrt(2 * a * (3.0 - 0.9)) - 3.0, 3)
+    # 3 m apart closing at 3 m/s, D = 0.8 m + margin: h = √(2A(d − D)) + ḋ
+    b = SupervisorParams().barrier
+    depth = 0.8 + b.margin_m
+    assert log["pairs"][0]["h_m_s"] == round(math.sqrt(2 * b.a_brake_m_s2 * (3.0 - depth)) - 3.0,
+                                             3)
     assert summary["time_intervening_s"] >= 0.3
 
 
