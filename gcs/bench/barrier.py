@@ -2,9 +2,10 @@
 vehicles, against an interior-point peer solving the same QP in the same run.
 
 Each case flies a closed loop of double integrators (20 Hz, the supervisor's rate) from
-a jittered 2 m grid (3 × 3 × 3 for 27; every pair's h ≥ 0), each vehicle's nominal command a PD
-pull (2 /s², 2 /s, within the 3 m/s² box) to another vehicle's start, so paths cross and rows
-bind. Per step the whole filter is timed (row construction, pair selection,
+a jittered 2 m grid, levels 2.5 m apart (3 × 3 × 3 for 27; every pair's h ≥ 0), each
+vehicle's nominal command a PD pull (2 /s², 2 /s, within the 3 m/s² box) to another vehicle's
+start, so paths cross and rows bind. Per step the whole filter is timed (row construction,
+pair selection,
 OSQP setup + solve); the peer, Clarabel, gets the rows the filter built and solves the same QP
 (cost Σ‖u − u_nom‖², those rows, the box), timed setup + solve. Reported: p50/p99 of both,
 their ratio (filter / peer, p50), rows per QP, statuses, and the largest difference between
@@ -70,21 +71,22 @@ def _clarabel_solve(res: BarrierResult, a_max: float) -> tuple[float, np.ndarray
 
 def _start(count: int, spec: SeparationSpec, params: BarrierParams,
            rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A grid 2 m apart horizontally, 2 m between its levels (3 × 3 × 3 for 27), each cell
+    """A grid 2 m apart horizontally, 2.5 m between its levels (3 × 3 × 3 for 27), each cell
     jittered by ±0.2 m; speeds ≤ 1 m/s per axis, redrawn 20 % slower until every pair has
     h ≥ 0; each
     vehicle's goal another vehicle's start (so paths cross)."""
     side = int(np.ceil(count ** (1.0 / 3.0)))
     cells = np.array([(k % side, (k // side) % side, k // side**2) for k in range(count)], float)
-    pos = 2.0 * cells + rng.uniform(-0.2, 0.2, (count, 3))
+    pos = np.array([2.0, 2.0, 2.5]) * cells + rng.uniform(-0.2, 0.2, (count, 3))
     pos[:, 2] -= 4.0
     speed = 1.0
-    while True:
+    for _ in range(60):
         vel = rng.uniform(-speed, speed, (count, 3))
         res = filter_accelerations(pos, vel, np.zeros((count, 3)), spec, params)
         if res.h_m_s.size == 0 or np.min(res.h_m_s) >= 0.0:
             return pos, vel, pos[rng.permutation(count)]
         speed *= 0.8
+    raise UserError(f"bench barrier: no start with h ≥ 0 for {count} vehicles")
 
 
 def _case(count: int, steps: int, rng: np.random.Generator) -> dict:
