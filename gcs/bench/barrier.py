@@ -5,9 +5,9 @@ Each case flies a closed loop of double integrators (20 Hz, the supervisor's rat
 a jittered 2 m grid, levels 2.5 m apart (3 × 3 × 3 for 27; every pair's h ≥ 0), each
 vehicle's nominal command a PD pull (2 /s², 2 /s, within the 3 m/s² box) to another vehicle's
 start, so paths cross and rows bind. Per step the whole filter is timed (row construction,
-pair selection,
-OSQP setup + solve); the peer, Clarabel, gets the rows the filter built and solves the same QP
-(cost Σ‖u − u_nom‖², those rows, the box), timed setup + solve. Reported: p50/p99 of both,
+pair selection, OSQP setup + solve); the peer, Clarabel, gets the rows the filter built and
+solves the same QP (cost Σ‖u − u_nom‖², those rows, the box), timed setup + solve. Reported:
+p50/p99 of both,
 their ratio (filter / peer, p50), rows per QP, statuses, and the largest difference between
 the two answers. JSON on stdout.
 """
