@@ -37,6 +37,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "bus": ("gcs.bench.bus", "100 vehicles x 30 Hz state fan-in over Zenoh vs raw UDP"),
     "faults": ("gcs.bench.faults", "fault matrix on hello4: outcome, flown ratio, completion, "
                                    "recovery time vs a no-fault baseline"),
+    "barrier": ("gcs.bench.barrier", "safety filter QP for 27/100 vehicles vs Clarabel, same QP"),
 }
 
 

@@ -216,7 +216,7 @@ class Flight:
     # ------------------------------------------------------------ the mission
     async def _fly(self, link: GroundLink, sysids: list[int]) -> None:
         sc = self.scenario
-        self.members = FleetMembers(link, sysids, sc.separation.vehicle_radius_m)
+        self.members = FleetMembers(link, sysids)
         self.operator = Operator(link, sysids, sc.separation, members=self.members)
         self.mission = make_mission(link, sc, sysids, self.operator, self.options.planner,
                                     self.options.workers)

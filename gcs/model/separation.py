@@ -121,6 +121,22 @@ class SeparationSpec:
         kept. Cached: planners may call it on hot paths."""
         return _inflated(self, float(margin_m))
 
+    def keep_out(self, centre_ned_m: np.ndarray, drift_m: float = 0.0,
+                 ground_down_m: float = 0.0) -> tuple[np.ndarray, float, float]:
+        """The solid other vehicles must keep their usual clearance (``clearance_m()``) from, so
+        that they are separated from a vehicle that may be anywhere within ``drift_m`` of
+        ``centre_ned_m`` (a lost one): a vertical cylinder standing on the ground below it,
+        returned as (base centre NED, radius m, height m). Beside it the horizontal extent
+        holds, above it the vertical one; off its top edge clearance is Euclidean, so both
+        are grown by R·(1 − 1/√2) (a point R/√2 out in both directions still has one of the
+        two). It reaches the ground: a lost vehicle's failsafe may land it."""
+        r = self.vehicle_radius_m
+        corner = r * (1.0 - 1.0 / np.sqrt(2.0))
+        c = np.asarray(centre_ned_m, float)
+        radius = self.horizontal_m - r + drift_m + corner
+        top_down = c[2] - (self.vertical_m - r) - drift_m - corner
+        return np.array([c[0], c[1], ground_down_m]), float(radius), float(ground_down_m - top_down)
+
     def cylinder_in(self, unit_m: float) -> tuple[float, float]:
         """The exclusion cylinder's (radius, half-height) in units of ``unit_m`` metres (e.g. a
         grid cell's edge)."""

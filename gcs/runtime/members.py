@@ -3,10 +3,11 @@
 A vehicle silent past the link's liveness timeout is *lost* (:meth:`FleetMembers.mark_lost`):
 it leaves every later fleet operation and wait (an operation running for it when it is lost
 is cancelled and left out of the result, so the rest do not wait out a timeout for it), and
-it becomes an obstacle at its last known position (:class:`LostVehicle`). Its radius grows
-with the drift it may have had since: the braking distance from its last speed (it stops in
-the autopilot's failsafe hold) plus ``drift_m_s`` per second of silence (position hold is not
-exact: wind, estimate drift), on top of the vehicle radius. It stays out of the mission even
+it becomes an obstacle at its last known position (:class:`LostVehicle`), grown by the drift
+it may have had since: the braking distance from its last speed (it stops in the autopilot's
+failsafe hold) plus ``drift_m_s`` per second of silence (position hold is not exact: wind,
+estimate drift); the solid itself is the separation spec's (:meth:`SeparationSpec.keep_out`).
+It stays out of the mission even
 if it is heard again: the mission layer commands it to hold, then land.
 """
 
@@ -41,7 +42,6 @@ class LostVehicle:
     t_lost_s: float  # shared time its last position arrived
     pos_ned_m: np.ndarray  # fleet frame; NaN if it never reported one
     vel_ned_m_s: np.ndarray
-    vehicle_radius_m: float
     brake_m_s2: float = BRAKE_M_S2
     drift_m_s: float = DRIFT_M_S
 
@@ -49,22 +49,21 @@ class LostVehicle:
     def known(self) -> bool:
         return bool(np.all(np.isfinite(self.pos_ned_m)))
 
-    def radius_at(self, t_s: float) -> float:
-        """Radius [m] of the sphere it may occupy at shared time ``t_s``."""
+    def drift_at(self, t_s: float) -> float:
+        """How far [m] its centre may have moved from ``pos_ned_m`` by shared time ``t_s``."""
         dt = max(0.0, t_s - self.t_lost_s)
         speed = float(np.linalg.norm(self.vel_ned_m_s)) if self.known else 0.0
         speed = speed if math.isfinite(speed) else 0.0
         braking = min(speed * dt, speed * speed / (2.0 * self.brake_m_s2))
-        return self.vehicle_radius_m + braking + self.drift_m_s * dt
+        return braking + self.drift_m_s * dt
 
 
 class FleetMembers:
     """The vehicles ``sysids`` of one mission on ``link`` (sysids[k] = mission vehicle k)."""
 
-    def __init__(self, link: GroundLink, sysids: list[int], vehicle_radius_m: float) -> None:
+    def __init__(self, link: GroundLink, sysids: list[int]) -> None:
         self.link = link
         self.sysids = list(sysids)
-        self.vehicle_radius_m = vehicle_radius_m
         self.lost: dict[int, LostVehicle] = {}
         self._lost_events: dict[int, asyncio.Event] = {}
         self._listeners: list[Callable[[LostVehicle], None]] = []
@@ -84,10 +83,9 @@ class FleetMembers:
         snap: VehicleTelemetry | None = self.link.telemetry.snapshot(sysid)
         nan3 = np.full(3, math.nan)
         if snap is not None and snap.has_position:
-            lost = LostVehicle(sysid, snap.t_s, snap.pos_ned_m.copy(), snap.vel_ned_m_s.copy(),
-                               self.vehicle_radius_m)
+            lost = LostVehicle(sysid, snap.t_s, snap.pos_ned_m.copy(), snap.vel_ned_m_s.copy())
         else:
-            lost = LostVehicle(sysid, self.link.clock.now_s(), nan3, nan3, self.vehicle_radius_m)
+            lost = LostVehicle(sysid, self.link.clock.now_s(), nan3, nan3)
         self.lost[sysid] = lost
         self._lost_event(sysid).set()
         for listener in self._listeners:
@@ -140,28 +138,17 @@ class FleetMembers:
         return await self.run(lambda v: v.wait_for(condition, timeout_s, what))
 
     def obstacles(self, t_s: float) -> list[tuple[int, np.ndarray, float]]:
-        """(sysid, centre NED, radius m) of every lost vehicle with a known position at ``t_s``."""
-        return [(s, lost.pos_ned_m, lost.radius_at(t_s)) for s, lost in self.lost.items()
+        """(sysid, last centre NED, drift m) of every lost vehicle with a known position."""
+        return [(s, lost.pos_ned_m, lost.drift_at(t_s)) for s, lost in self.lost.items()
                 if lost.known]
 
     def keep_out(self, t_s: float, spec: SeparationSpec) -> list[KeepOut]:
-        """Every lost vehicle as the solid a planner must keep clear of at ``t_s``: a vertical
-        cylinder from the ground to ``vertical_m`` above it, wide enough that a vehicle whose
-        centre keeps the usual clearance (its radius) from the solid is ``horizontal_m`` from
-        wherever the lost vehicle may have drifted. It reaches down to the ground because a
-        lost vehicle's failsafe may land it. Clearance from a solid is Euclidean, so off the top
-        edge a vehicle may be R/√2 out in both directions at once; the cylinder is grown by
-        R·(1 − 1/√2) in width and height so that even there one of the spec's two distances
-        holds (R the vehicle radius)."""
+        """Every lost vehicle as the solid planners keep clear of at ``t_s``
+        (:meth:`SeparationSpec.keep_out` around where it may have drifted)."""
         out = []
-        r = spec.vehicle_radius_m
-        corner = r * (1.0 - 1.0 / math.sqrt(2.0))
-        for s, centre, radius in self.obstacles(t_s):
-            drift = radius - self.vehicle_radius_m
-            width = spec.horizontal_m - r + drift + corner
-            top_down = centre[2] - (spec.vertical_m - r) - drift - corner
-            base = np.array([centre[0], centre[1], GROUND_DOWN_M])
-            out.append(KeepOut(s, base, width, GROUND_DOWN_M - top_down))
+        for s, centre, drift in self.obstacles(t_s):
+            base, radius, height = spec.keep_out(centre, drift, GROUND_DOWN_M)
+            out.append(KeepOut(s, base, radius, height))
         return out
 
 

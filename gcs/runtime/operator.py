@@ -117,7 +117,7 @@ class Operator:
         self.link = link
         self.sysids = list(sysids)
         # Lost vehicles leave the operator's actions and become places to keep clear of.
-        self.members = members or FleetMembers(link, sysids, separation.vehicle_radius_m)
+        self.members = members or FleetMembers(link, sysids)
         self.separation = separation
         self.planner = planner or StraightLinePlanner(vmax_m_s=1.0, amax_m_s2=1.0)
         self.landing_ne_m = landing_ne_m  # the scenario's landing layout, if any
@@ -167,8 +167,7 @@ class Operator:
         if self.landing_ne_m is not None:
             preferred = np.array([self.landing_ne_m.get(s, positions[s][:2]) for s in ids])
         now = self.link.clock.now_s()
-        occupied = [(c, r - self.separation.vehicle_radius_m)
-                    for _, c, r in self.members.obstacles(now)]
+        occupied = [(c, drift) for _, c, drift in self.members.obstacles(now)]
         spots = plan_landing_spots(pos, self.separation, preferred, occupied=occupied)
         return dict(zip(ids, spots, strict=True))
 

@@ -73,7 +73,7 @@ class WaypointMission:
         p = scenario.planning
         self.planner = planner or StraightLinePlanner(LEG_SPEED_FRACTION * p.vmax_m_s,
                                                       LEG_SPEED_FRACTION * p.amax_m_s2)
-        self.members = members or FleetMembers(link, sysids, scenario.separation.vehicle_radius_m)
+        self.members = members or FleetMembers(link, sysids)
         self.operator = operator or Operator(link, sysids, scenario.separation,
                                              members=self.members)
         self.goals: dict[int, np.ndarray] = {}  # the latest targets (fleet NED)

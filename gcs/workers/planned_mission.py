@@ -115,7 +115,7 @@ class PlannedMission:
                  rate_hz: float = DEFAULT_RATE_HZ, plan: MissionPlan | None = None,
                  members: FleetMembers | None = None) -> None:
         self.link, self.scenario, self.sysids = link, scenario, list(sysids)
-        self.members = members or FleetMembers(link, sysids, scenario.separation.vehicle_radius_m)
+        self.members = members or FleetMembers(link, sysids)
         self.operator = operator or Operator(link, sysids, scenario.separation,
                                              members=self.members)
         self.n_workers, self.rate_hz = workers, rate_hz

@@ -137,10 +137,10 @@ def test_non_finite_and_unknown_positions_are_ignored():
 # ------------------------------------------------------------------ lost vehicles
 @given(speed=st.floats(0.0, 5.0), dt=st.floats(0.0, 60.0))
 def test_lost_radius_grows_with_braking_and_drift(speed, dt):
-    lost = LostVehicle(1, 10.0, np.zeros(3), np.array([speed, 0.0, 0.0]), 0.25)
-    r = lost.radius_at(10.0 + dt)
-    assert r == pytest.approx(0.25 + min(speed * dt, speed**2 / 4.0) + 0.05 * dt)
-    assert lost.radius_at(10.0 + dt + 1.0) >= r
+    lost = LostVehicle(1, 10.0, np.zeros(3), np.array([speed, 0.0, 0.0]))
+    r = lost.drift_at(10.0 + dt)
+    assert r == pytest.approx(min(speed * dt, speed**2 / 4.0) + 0.05 * dt)
+    assert lost.drift_at(10.0 + dt + 1.0) >= r
 
 
 @given(centre=st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(-8, -1)),
@@ -157,11 +157,11 @@ def test_keep_out_clear_means_separated_from_anywhere_the_lost_vehicle_may_be(ce
             def now_s():
                 return 0.0
 
-    members = FleetMembers(_Link(), [1], SPEC.vehicle_radius_m)
+    members = FleetMembers(_Link(), [1])
     c = np.array(centre, float)
-    members.lost[1] = LostVehicle(1, 0.0, c, np.zeros(3), SPEC.vehicle_radius_m)
+    members.lost[1] = LostVehicle(1, 0.0, c, np.zeros(3))
     (k,) = members.keep_out(drift_s, SPEC)
-    drift = members.lost[1].radius_at(drift_s) - SPEC.vehicle_radius_m
+    drift = members.lost[1].drift_at(drift_s)
     rng = np.random.default_rng(seed)
     # candidate vehicle centres around the cylinder, kept if clear of it by >= radius
     pts = c + rng.uniform(-4, 4, (4000, 3))
@@ -219,7 +219,7 @@ class _FakeLink:
 
 def test_an_operation_waiting_on_a_vehicle_that_is_lost_returns_without_it():
     async def main():
-        members = FleetMembers(_FakeLink({1: True, 2: False, 3: True}), [1, 2, 3], 0.25)
+        members = FleetMembers(_FakeLink({1: True, 2: False, 3: True}), [1, 2, 3])
         members.link.telemetry = type("T", (), {"snapshot": staticmethod(lambda s: None)})()
         members.link.clock = type("C", (), {"now_s": staticmethod(lambda: 5.0)})()
         seen = []
