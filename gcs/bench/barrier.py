@@ -25,6 +25,7 @@ import scipy.sparse as sp
 from gcs.bench.stats import P50_P99, percentiles
 from gcs.config.loader import default_separation
 from gcs.errors import UserError
+from gcs.model.separation import SeparationSpec
 from gcs.safety.barrier import BarrierParams, BarrierResult, FilterStatus, filter_accelerations
 
 PERIOD_S = 0.05
