@@ -223,8 +223,13 @@ class Flight:
         self.mission.on_phase = lambda _phase: self._write("mission")
         if self.options.safety:
             self._start_safety(link, sysids)
-            if isinstance(self.mission, PlannedMission):  # the governor pauses on it
-                self.mission.safety_active = lambda: self.safety.active
+            if isinstance(self.mission, PlannedMission):
+                # The governor stops plan time while the supervisor cannot predict (hold-all
+                # on stale telemetry). Its local corrections do not stop the mission: a paused
+                # fleet stands at plan slots the filter's margin may still touch, which kept it
+                # "active" and the clock paused until the 30 s abort (3 suite runs). A vehicle
+                # an override keeps off its setpoint shows as lag, which pauses on its own.
+                self.mission.safety_active = lambda: self.safety.holding_all
         self._flying = True
         task = asyncio.ensure_future(self.mission.run())
         self._step = task

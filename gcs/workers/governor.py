@@ -8,8 +8,8 @@ slow process makes the mission slower, not unsafe.
 
 Rule (:class:`GovernorLogic`, pure; shared-clock seconds, metres):
 
-* **pause** when any active vehicle's lag exceeds ``pause_lag_m`` or the safety supervisor is
-  intervening (it overrides setpoints: the vehicles it holds would fall behind the clock);
+* **pause** when any active vehicle's lag exceeds ``pause_lag_m`` or the safety supervisor
+  cannot predict (``safety_active``: the mission layer passes its hold-all state);
 * **resume** once every lag has been below ``resume_lag_m`` and the supervisor idle for
   ``resume_hold_s`` in a row (hysteresis: no pause/resume chatter).
 
@@ -122,7 +122,7 @@ class Governor:
         action = self.logic.update(t_s, worst, active)
         if action is Action.PAUSE:
             who = max(lags, key=lags.get) if lags else None
-            reason = ("safety supervisor intervening" if active and worst <= self.logic.params
+            reason = ("safety supervisor holding all" if active and worst <= self.logic.params
                       .pause_lag_m else f"vehicle {who} lags {worst:.2f} m")
             self.pauses.append(Pause(t_s, reason))
             log.warning("governor: mission clock paused at t=%.1f s (%s)", t_s, reason)
