@@ -68,9 +68,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="run a scripted fault schedule during the flight (kill/stop a worker, "
                         "silence/kill a vehicle, drop/delay its packets, stall the ground "
                         "station; see gcs/mission/faults.py and docs/safety.md)")
-    p.add_argument("--no-safety", action="store_true",
-                   help="fly without the safety supervisor (the barrier filter on every "
-                        "setpoint, docs/safety.md): for A/B comparisons only")
+    p.add_argument("--safety", action="store_true",
+                   help="run the safety supervisor (the barrier filter on every setpoint, "
+                        "docs/safety.md; experimental: off by default until it flies tud27 "
+                        "without constant hold-alls, docs/runtime-safety.md)")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
 
 
@@ -89,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
                             autopilot=args.autopilot, planner=args.planner,
                             workers=args.workers,
                             faults=load_faults(args.faults, list(scenario.fleet.sysids))
-                            if args.faults else (), safety=not args.no_safety)
+                            if args.faults else (), safety=args.safety)
     check_options(scenario, options)
     summary = asyncio.run(fly(scenario, options))
     print(json.dumps(json_safe(summary)), flush=True)
