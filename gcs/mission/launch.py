@@ -115,13 +115,18 @@ def link_config(scenario: Scenario, options: FlightOptions,
                                                 [-math.inf, -math.inf, FENCE_MARGIN_M]))
     autopilot = options.autopilot or (None if scenario.fleet.autopilot.value == "auto"
                                       else scenario.fleet.autopilot.value)
-    own = options.own_origin and not options.no_sim
+    # --own-origin: each vehicle reports in the frame it booted in (real PX4 does), and the
+    # link converts with per-vehicle offsets from HOME_POSITION. It used to be dropped with
+    # --no-sim, which left real vehicles' positions unconverted (every figure 0.0). Our own
+    # simulated fleet shares sim-vehicle's default geodetic origin; vehicles we did not start
+    # take the first vehicle's own frame as the fleet frame (gcs.link.frames).
+    own = options.own_origin
     return LinkConfig(connections=connections(scenario, options.connect), geofence=fence,
                       stream_rate_hz=min(b.setpoint_hz for b in budgets.values()),
                       network=NetworkConfig(gcs_sysid=scenario.fleet.gcs_sysid),
                       autopilot=autopilot, tlog_path=tlog_path or options.tlog,
                       frame_mode=FrameMode.FROM_HOME if own else FrameMode.SHARED,
-                      fleet_origin=SIM_ORIGIN if own else None)
+                      fleet_origin=SIM_ORIGIN if own and not options.no_sim else None)
 
 
 def rate_budgets(scenario: Scenario, options: FlightOptions) -> dict[str, RateBudget]:

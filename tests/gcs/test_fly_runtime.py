@@ -177,3 +177,23 @@ def test_sim_processes_balanced_examples():
     assert [balanced_per_process(n) for n in (1, 25, 26, 27, 50, 51, 100)] == [
         1, 25, 13, 14, 25, 17, 25]
     assert balanced_per_process(10, 4) == 4  # 4 + 4 + 2: three processes either way
+
+
+def test_own_origin_converts_frames_with_and_without_our_simulator():
+    """--own-origin means the vehicles report in the frame they booted in: the link converts
+    with per-vehicle offsets whether or not gcs fly started them (with --no-sim it used to be
+    dropped, and real vehicles' positions went unconverted)."""
+    from pathlib import Path
+
+    from gcs.config import load_scenario
+    from gcs.link import FrameMode
+    from gcs.mission.launch import SIM_ORIGIN, FlightOptions, link_config, rate_budgets
+
+    sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "hello4.toml")
+    for no_sim in (False, True):
+        opts = FlightOptions(no_sim=no_sim, own_origin=True)
+        cfg = link_config(sc, opts, rate_budgets(sc, opts))
+        assert cfg.frame_mode is FrameMode.FROM_HOME
+        assert cfg.fleet_origin == (None if no_sim else SIM_ORIGIN)
+    opts = FlightOptions(no_sim=True)
+    assert link_config(sc, opts, rate_budgets(sc, opts)).frame_mode is FrameMode.SHARED
