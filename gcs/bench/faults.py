@@ -27,10 +27,11 @@ from gcs.errors import UserError
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_SCENARIO = ROOT / "scenarios" / "hello4.toml"
 TIMEOUT_WALL_S = 300.0
+BLOCK = 6  # instances per case
 
 
 def _cases(at_s: float, vehicle: int) -> dict[str, tuple[str, list[str]]]:
-    """name -> (fault TOML, extra gcs fly options)."""
+    """name -> (fault TOML, extra gcs fly options); ``vehicle`` is the faulted sysid."""
     f = f"[[fault]]\nat_s = {at_s}\n"
     return {
         "baseline": ("", []),
@@ -56,8 +57,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         + ", ".join(_cases(0.0, 1)))
     p.add_argument("--at-s", type=float, default=12.0,
                    help="shared seconds after the mission start when the faults begin")
-    p.add_argument("--first-instance", type=int, default=200,
-                   help="instances used by the first case; each case takes the next block")
+    p.add_argument("--first-instance", type=int, default=100,
+                   help="instances used by the first case; each case takes the next block of "
+                        f"{BLOCK} (sysid = instance + 1 must stay ≤ 254)")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
 
 
@@ -118,19 +120,23 @@ def run_case(name: str, faults_toml: str, extra: list[str], scenario: Path,
 
 
 def run(args: argparse.Namespace) -> int:
-    cases = _cases(args.at_s, 2)
-    names = list(cases) if args.cases is None else [c.strip() for c in args.cases.split(",")]
+    names = list(_cases(0.0, 1)) if args.cases is None else [c.strip() for c in
+                                                              args.cases.split(",")]
     for n in names:
-        if n not in cases:
-            raise UserError(f"--cases {n!r}: one of {', '.join(cases)}")
+        if n not in _cases(0.0, 1):
+            raise UserError(f"--cases {n!r}: one of {', '.join(_cases(0.0, 1))}")
     if "baseline" not in names:
         names.insert(0, "baseline")  # the peer of every ratio
+    last = args.first_instance + BLOCK * len(names)
+    if args.first_instance < 0 or last > 253:
+        raise UserError(f"--first-instance {args.first_instance}: {len(names)} cases need "
+                        f"instances up to {last}, sysids up to {last + 1} (≤ 254)")
     results = []
     with tempfile.TemporaryDirectory(prefix="gcs-bench-faults-") as tmp:
         for k, n in enumerate(names):
-            toml, extra = cases[n]
-            results.append(run_case(n, toml, extra, args.scenario,
-                                    args.first_instance + 10 * k, Path(tmp)))
+            first = args.first_instance + BLOCK * k
+            toml, extra = _cases(args.at_s, first + 2)[n]  # the second vehicle (sysid)
+            results.append(run_case(n, toml, extra, args.scenario, first, Path(tmp)))
     base = next(r for r in results if r["case"] == "baseline")
     for r in results:
         r["wall_ratio_to_baseline"] = (round(r["wall_s"] / base["wall_s"], 3)
