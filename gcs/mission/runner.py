@@ -181,15 +181,15 @@ class Flight:
         if not self.options.faults:
             return
         sims = {v["sysid"]: v for v in (supervisor.vehicles if supervisor else [])}
+        ports = supervisor.fault_ports() if supervisor else {}  # instance -> fault input port
 
         def worker_pids() -> list[int]:
             report = getattr(self.mission, "report", {})
             return list(report.get("worker_pids", []))
 
         def fault_port(sysid: int) -> tuple[int, int] | None:
-            v = sims.get(sysid)
-            return None if v is None or "fault_port" not in v else (v["fault_port"],
-                                                                    v["instance"])
+            instance = sims.get(sysid, {}).get("instance")
+            return None if instance not in ports else (ports[instance], instance)
 
         targets = FaultTargets(worker_pids, lambda s: sims.get(s, {}).get("pid"), fault_port)
         self._faults = FaultRunner(self.options.faults, self.clock, targets)
