@@ -39,6 +39,7 @@ import numpy as np
 
 from gcs.bus import SwarmBus, VehicleTrajectory
 from gcs.bus.subscription import BusClosedError
+from gcs.bus.wire import MAX_BATCH
 from gcs.model.trajectory import Setpoint, Trajectory
 from gcs.workers.plan_file import shifted
 from gcs.workers.timewarp import TimeWarp
@@ -316,14 +317,19 @@ class Bridge:
 
     # ------------------------------------------------------------ states out
     def publish_states(self) -> None:
-        """Publish every vehicle's latest state (the flown figures are recorded by the mission
-        layer from every telemetry message, :mod:`gcs.mission.flown`)."""
+        """Publish every vehicle's latest state, all in one batch sample (one Zenoh put per
+        period instead of one per vehicle: at 27 vehicles the per-vehicle puts were a fifth of
+        the ground station's CPU). The flown figures are recorded by the mission layer from
+        every telemetry message, :mod:`gcs.mission.flown`."""
+        states = []
         for sysid in list(self.sysids):
             snap = self.link.telemetry.snapshot(sysid)
             if (snap is None or not snap.has_position or not math.isfinite(snap.t_s)
                     or not np.all(np.isfinite(snap.vel_ned_m_s))):
                 continue
-            self.bus.publish_state(snap.to_vehicle_state())
+            states.append(snap.to_vehicle_state())
+        for first in range(0, len(states), MAX_BATCH):  # one sample for up to 1024 vehicles
+            self.bus.publish_states(states[first:first + MAX_BATCH])
 
     async def _run(self) -> None:
         wall = self.link.clock.wall_seconds(self.period_s)
