@@ -15,7 +15,9 @@ assigned worker) and checks every :data:`CHECK_PERIOD_S` each worker's signs of 
   ``stall_s`` of shared time (default :data:`STALL_PERIODS` tick periods: 0.3 s at 10 Hz), or
   none at all within :data:`JOIN_GRACE_S` of the supervisor's start.
 
-On a failure it computes a new assignment over the live workers
+On a failure it computes a new assignment over the live workers (for a stalled one, only
+over the workers ticking on time now — when every worker is late, the machine is starved and
+moving vehicles would only load another late worker; the assignment then stays)
 (:func:`gcs.workers.assignment.rebalance`: the failed worker's vehicles go to the least loaded
 survivors, loads within one), publishes it with the next epoch — every worker loads the whole
 fleet's plan, so the new owner plans them at its next tick — and hands it to the bridge. A
@@ -55,6 +57,7 @@ STALL_PERIODS = 3  # tick periods without a report before a worker counts as sta
 CHECK_PERIOD_S = 0.05  # shared seconds between checks
 REPUBLISH_S = 0.25  # shared seconds between re-publications of the assignment
 JOIN_GRACE_S = 3.0  # shared seconds a watched worker has to report its first tick
+FRESH_PERIODS = 2.5  # reports at most this many tick periods apart: a worker on time
 READMIT_S = 1.0  # shared seconds of steady ticks before a (re)joining worker gets vehicles
 MAX_RESTARTS = 3
 
@@ -74,6 +77,7 @@ class WorkerWatch:
     process: WorkerProcess | None = None
     last_tick_s: float | None = None  # arrival of its last tick report
     steady_since_s: float | None = None  # start of its current run of reports ≤ stall_s apart
+    on_time_since_s: float | None = None  # start of its current run of reports ≤ fresh_s apart
     epoch: int = 0  # the assignment epoch its last report followed
     token: bool = False  # its liveliness token is present
     seen_token: bool = False
@@ -104,6 +108,7 @@ class WorkerSupervisor:
             raise ValueError("the supervisor needs a WorkerPool(assigned=True)")
         self.pool, self.bus, self.clock, self.bridge = pool, bus, clock, bridge
         self.stall_s = STALL_PERIODS / pool.rate_hz if stall_s is None else stall_s
+        self.fresh_s = min(self.stall_s, FRESH_PERIODS / pool.rate_hz)
         self.restart, self.max_restarts = restart, max_restarts
         self.sysids = pool.sysids
         self.assignment = Assignment(1, pool.initial_owners())
@@ -169,6 +174,8 @@ class WorkerSupervisor:
             w = self._watch_of(tick.worker, now)
             if w.last_tick_s is None or now - w.last_tick_s > self.stall_s:
                 w.steady_since_s = now
+            if w.last_tick_s is None or now - w.last_tick_s > self.fresh_s:
+                w.on_time_since_s = now
             w.last_tick_s, w.epoch = now, tick.epoch
 
     def _on_token(self, name: str, alive: bool) -> None:
@@ -208,6 +215,13 @@ class WorkerSupervisor:
                     w.failed = None
             live = {w.name for w in self._watch.values() if self._candidate(w, now)}
             self._resolve_pending()
+            if any(w.failed is Reason.STALLED and w.name in self.assignment.owners.values()
+                   for w in self._watch.values()):
+                # A stalled worker's vehicles go only to a worker ticking on time now: when
+                # every worker is late (the machine is starved), moving vehicles between them
+                # only adds load to another late one, and the fleet flies the verified plan
+                # meanwhile (the bridge's fallback).
+                live = {n for n in live if self._on_time(self._watch[n], now)}
         # With no live worker the assignment stays: nobody could take the vehicles over, and
         # their owner's trajectories are the fleet's best if it comes back.
         owners = rebalance(self.assignment.owners, self.sysids, live) if live else \
@@ -255,6 +269,12 @@ class WorkerSupervisor:
         if w.healthy_since_s is None:
             w.healthy_since_s = now
         return now - w.healthy_since_s >= READMIT_S
+
+    def _on_time(self, w: WorkerWatch, now: float) -> bool:
+        """Reports no more than :data:`FRESH_PERIODS` tick periods apart, the last one
+        included, for :data:`READMIT_S`."""
+        return (w.last_tick_s is not None and now - w.last_tick_s <= self.fresh_s
+                and w.on_time_since_s is not None and now - w.on_time_since_s >= READMIT_S)
 
     def _candidate(self, w: WorkerWatch, now: float) -> bool:
         """May own vehicles: a member not failed that owns some already (the failure checks

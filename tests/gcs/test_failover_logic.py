@@ -166,6 +166,26 @@ def test_a_worker_silent_past_the_stall_threshold_is_failed_over_and_recorded():
     assert math.isclose(record["last_tick_s"], t_last, abs_tol=0.051)
 
 
+def test_a_stall_moves_vehicles_only_to_a_worker_ticking_on_time():
+    """A starved machine: w1 silent, w0 late (reports 0.28 s apart: under the 0.3 s stall
+    threshold, over the 0.25 s of 'on time'). w1's stall is recorded and nothing moves; once
+    w0 has ticked on time for READMIT_S, w1's vehicles go to it."""
+    g = Ground()
+    g.run(1.0, ("w0", "w1"))
+    for _ in range(4):
+        for _ in range(4):
+            g.clock.t = round(g.clock.t + 0.07, 6)
+            g.sup.check()
+        g.tick("w0")
+    assert [r["worker"] for r in g.pool.failovers] == ["w1"]
+    assert g.pool.failovers[0]["taken_over_by"] == {}
+    assert g.sup.assignment.epoch == 1
+    g.run(READMIT_S - 0.2, ("w0",))  # w0 on time again, but not yet for READMIT_S
+    assert g.sup.assignment.epoch == 1
+    g.run(0.4, ("w0",))
+    assert g.sup.assignment.owners == {1: "w0", 2: "w0", 3: "w0", 4: "w0"}
+
+
 def test_a_lost_token_is_a_failover_at_once_and_a_recovered_worker_gets_vehicles_back():
     g = Ground()
     g.run(1.0, ("w0", "w1"))
