@@ -47,6 +47,7 @@ from gcs.mission.launch import (
     sim_launch,
 )
 from gcs.mission.outcome import Outcome
+from gcs.mission.recovery import recover
 from gcs.mission.rundir import RunDirectory, default_run_dir
 from gcs.model.vehicle import LandedState
 from gcs.runtime.members import FleetMembers
@@ -57,9 +58,6 @@ from gcs.workers.planned_mission import PlannedMission, make_mission
 
 log = logging.getLogger("gcs.fly")
 
-RECOVER_LAND_TIMEOUT_S = 60.0  # wall seconds for a vehicle heard again to land
-RECOVER_ATTEMPTS = 5
-RECOVER_RETRY_WALL_S = 1.0
 
 
 class _Stopped(Exception):  # noqa: N818 (a control-flow outcome, caught below)
@@ -323,28 +321,10 @@ class Flight:
             self._stop(why)
 
     async def _recover(self, link: GroundLink, sysid: int) -> None:
-        """A lost vehicle heard again: hold, then land where it is (the others kept clear of
-        it), then disarm. A vehicle that just came back may answer late (a radio at the edge
-        of its range, a process catching up): each step is tried RECOVER_ATTEMPTS times."""
-        vehicle = link.vehicle(sysid)
-        error: Exception | None = None
-        for attempt in range(RECOVER_ATTEMPTS):
-            try:
-                await vehicle.hold()
-                await vehicle.land()
-                await vehicle.wait_for(lambda s: s.landed is LandedState.ON_GROUND,
-                                       RECOVER_LAND_TIMEOUT_S, "landed")
-                snap = vehicle.telemetry()
-                if snap is not None and snap.armed:
-                    await vehicle.disarm()
-                self._recoveries[sysid] = "landed"
-                return
-            except (CommandError, WaitTimeout) as exc:
-                error = exc
-                log.warning("vehicle %d: recovery attempt %d failed: %s", sysid, attempt + 1,
-                            exc)
-                await asyncio.sleep(RECOVER_RETRY_WALL_S)
-        self._recoveries[sysid] = f"failed: {error}"
+        """A lost vehicle heard again: :func:`gcs.mission.recovery.recover` (hold, wait until
+        nothing is under it, land, disarm); its outcome goes into the summary."""
+        self._recoveries[sysid] = await recover(link, sysid, self.sysids,
+                                                self.scenario.separation)
 
     # ------------------------------------------------------------ the summary
     def _write(self, phase: str) -> None:

@@ -121,6 +121,17 @@ class SeparationSpec:
         kept. Cached: planners may call it on hot paths."""
         return _inflated(self, float(margin_m))
 
+    def under(self, own_ned_m: np.ndarray, others_ned_m: np.ndarray) -> np.ndarray:
+        """(M,) bool: which of ``others_ned_m`` (M, 3) a vehicle at ``own_ned_m`` would pass
+        within the horizontal extent of if it descended vertically — those below it (larger
+        down) and closer than ``horizontal_m`` horizontally. Passing one, the vertical
+        distance falls through 0 with the horizontal one under the extent: ratio < 1.
+        Non-finite positions block nothing."""
+        own = np.asarray(own_ned_m, float)
+        others = np.asarray(others_ned_m, float).reshape(-1, 3)
+        d_h = np.hypot(others[:, 0] - own[0], others[:, 1] - own[1])
+        return (d_h < self.horizontal_m) & (others[:, 2] > own[2])
+
     def keep_out(self, centre_ned_m: np.ndarray, drift_m: float = 0.0,
                  ground_down_m: float = 0.0) -> tuple[np.ndarray, float, float]:
         """The solid other vehicles must keep their usual clearance (``clearance_m()``) from, so
