@@ -78,7 +78,16 @@ def _chosen_module(argv: list[str]):
 
 
 def main(argv: list[str] | None = None) -> int:
+    from_shell = argv is None
     argv = sys.argv[1:] if argv is None else argv
+    words = [a for a in argv if not a.startswith("-")]
+    if from_shell and words[:1] == ["fly"] and not {"-h", "--help"} & set(argv):
+        # Before any heavy import: the launcher only waits (gcs/runtime/session.py: why).
+        from gcs.runtime.session import run_in_own_session
+
+        code = run_in_own_session(argv)
+        if code is not None:
+            return code
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     module = importlib.import_module(args._module)

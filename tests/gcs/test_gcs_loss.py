@@ -53,6 +53,7 @@ HEARTBEAT_PERIOD_S = 1.0
 LATE_TICK_S = 0.5
 TOUCHDOWN_SLACK_S = 1.0
 FLEET_EXIT_S = 5.0
+GCS_GONE_S = 2.0  # the killed ground station's processes exit (PR_SET_PDEATHSIG; ~0.1 s seen)
 # PX4 custom_mode = main << 16 | sub << 24 (px4_custom_mode.h)
 OFFBOARD = 6 << 16
 HOLD = (4 << 16) | (3 << 24)
@@ -159,6 +160,13 @@ def test_killed_ground_station_vehicles_hold_then_land_and_disarm_without_contac
         proc.kill()  # no chance to clean up
         t_kill = time.monotonic()
         proc.wait(10)
+        # `gcs fly` is a launcher; the ground station is its child in a session of its own,
+        # killed by the kernel when the launcher dies (gcs/runtime/session.py). Its ports are
+        # free once it and its workers have exited.
+        gone_by = time.monotonic() + GCS_GONE_S
+        while not all(pid_gone(p) for p in others):
+            assert time.monotonic() < gone_by, "the ground station outlived its launcher"
+            time.sleep(0.02)
         listener = Listener(ports)
         deadline = t_kill + COM_OF_LOSS_T_S + COM_DL_LOSS_T_S + 30.0
         while not all(listener.disarmed_at(s) for s in sysids):
