@@ -132,9 +132,13 @@ class Fleet:
             # pipe would block the child.
             err = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 (closed in stop())
             self._stderr.append(err)
+            # Each process in a session of its own: it stands for separate vehicle hardware,
+            # so it gets its own scheduling group (Linux autogroup) rather than sharing one
+            # CPU share with every other vehicle process and the terminal's jobs. Stopping
+            # stays by PID (stop()); a terminal's Ctrl-C reaches sim-fleet, which stops them.
             self.children.append(subprocess.Popen(
                 child_command(p, self.epoch_s, self.speedup, self.extra_args),
-                stdout=subprocess.PIPE, stderr=err, text=True))
+                stdout=subprocess.PIPE, stderr=err, text=True, start_new_session=True))
         try:
             self._wait_ready()
         except BaseException:
