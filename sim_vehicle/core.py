@@ -18,7 +18,7 @@ from sim_vehicle.control.attitude import wrap_pi
 from sim_vehicle.control.cascade import CascadeController, LimitArrays, TargetArrays
 from sim_vehicle.control.limits import ControlLimits, LimitsError
 from sim_vehicle.dynamics.ground import apply_ground_contact
-from sim_vehicle.dynamics.integrator import rk4_step
+from sim_vehicle.dynamics.integrator import Rk4
 from sim_vehicle.dynamics.model import QuadModel, body_rates_flu
 from sim_vehicle.dynamics.state import QuadState
 from sim_vehicle.dynamics.state import StateIndex as S
@@ -134,6 +134,7 @@ class VehicleBank:
         self.model = QuadModel(params)
         self.controller = CascadeController(params, self.count)
         self.state = QuadState.zeros(self.count)
+        self._rk4 = Rk4(self.state.data.shape)
         self.state.pos[:] = frames.vec_ned_to_nwu(home)
         self.ground_z_m = self.state.pos[:, S.Z].copy()
         self.omega_cmd_rad_s = np.zeros((self.count, 4))
@@ -174,9 +175,11 @@ class VehicleBank:
         change of t_s: use :meth:`step`; public for benchmarks and tests)."""
         x = self.state.data
         cmd = self.omega_cmd_rad_s
-        x_new = rk4_step(lambda s: self.model.derivative(s, cmd), x, dt_s)
+        derivative_into = self.model.derivative_into
+        x_new = self._rk4.step(lambda s, out: derivative_into(s, cmd, out), x, dt_s)
         self.resting = apply_ground_contact(x_new, x, self.ground_z_m, self.model)
-        self.acc_m_s2 = (x_new[:, S.VEL] - x[:, S.VEL]) / dt_s
+        acc = np.subtract(x_new[:, S.VEL], x[:, S.VEL], out=self.acc_m_s2)
+        acc /= dt_s
         self.state.data = x_new
 
     def control_step(self) -> None:

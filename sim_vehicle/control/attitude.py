@@ -23,47 +23,61 @@ class ThrustVector:
 
 
 def thrust_vector(acc_sp_m_s2: np.ndarray, mass_kg: float, g_m_s2: float,
-                  tilt_max_rad: np.ndarray, thrust_min_n: float,
+                  tan_tilt_max: np.ndarray, thrust_min_n: float,
                   thrust_max_n: float) -> ThrustVector:
-    """Force m (a + g e_z) with vertical priority, then tilt and total-thrust limits on xy."""
+    """Force m (a + g e_z) with vertical priority, then tilt and total-thrust limits on xy.
+
+    ``tan_tilt_max`` is tan(tilt limit) per vehicle (K,).
+    """
     fz_wanted = mass_kg * (acc_sp_m_s2[:, 2] + g_m_s2)
     fz = clamp(fz_wanted, thrust_min_n, thrust_max_n)
-    fxy = mass_kg * acc_sp_m_s2[:, :2]
-    norm = np.hypot(fxy[:, 0], fxy[:, 1])
-    room = np.sqrt(np.maximum(thrust_max_n**2 - fz**2, 0.0))
-    xy_max = np.minimum(fz * np.tan(tilt_max_rad), room)
+    force = mass_kg * acc_sp_m_s2  # xy part: m a_xy
+    norm = np.hypot(force[:, 0], force[:, 1])
+    room = np.maximum(thrust_max_n**2 - fz * fz, 0.0)
+    xy_max = np.minimum(fz * tan_tilt_max, np.sqrt(room, out=room))
     limited = norm > xy_max
-    scale = np.where(limited, xy_max / np.maximum(norm, 1e-300), 1.0)
-    force = np.empty_like(acc_sp_m_s2)
-    force[:, :2] = fxy * scale[:, None]
+    # xy_max / norm where limited (< 1 there), else 1; a zero norm gives 1 (or 0 * 0 = 0).
+    scale = np.minimum(xy_max / np.maximum(norm, 1e-300), 1.0)
+    force[:, :2] *= scale[:, None]
     force[:, 2] = fz
     return ThrustVector(force, limited, fz_wanted >= thrust_max_n, fz_wanted <= thrust_min_n)
 
 
-def attitude_from_thrust(force_n: np.ndarray, yaw_sp_rad: np.ndarray) -> np.ndarray:
-    """Roll and pitch (K, 2) [rad] that point body +z along the force, for the given yaw.
+def attitude_from_thrust(force_n: np.ndarray,
+                         yaw_sp_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Roll and pitch (K,), (K,) [rad] that point body +z along the force, for the given yaw.
 
     With R = Rz(psi) Ry(theta) Rx(phi), Rz(-psi) b3 = (cos phi sin theta, -sin phi,
     cos phi cos theta), so phi = asin(-b3'_y), theta = atan2(b3'_x, b3'_z).
     """
-    b3 = force_n / np.linalg.norm(force_n, axis=1, keepdims=True)
+    fx, fy, fz = force_n[:, 0], force_n[:, 1], force_n[:, 2]
+    norm = np.sqrt(np.add.reduce(force_n * force_n, axis=1))
     cy, sy = np.cos(yaw_sp_rad), np.sin(yaw_sp_rad)
-    bx = cy * b3[:, 0] + sy * b3[:, 1]
-    by = -sy * b3[:, 0] + cy * b3[:, 1]
-    roll = np.arcsin(clamp(-by, -1.0, 1.0))
-    pitch = np.arctan2(bx, b3[:, 2])
-    return np.stack([roll, pitch], axis=1)
+    bx = cy * fx
+    bx += sy * fy
+    minus_by = sy * fx
+    minus_by -= cy * fy
+    minus_by /= norm
+    roll = np.arcsin(clamp(minus_by, -1.0, 1.0))
+    pitch = np.arctan2(bx / norm, fz / norm)
+    return roll, pitch
 
 
 def collective_thrust(force_n: np.ndarray, att_rad: np.ndarray, thrust_min_n: float,
                       thrust_max_n: float) -> np.ndarray:
     """U1 [N] (K,): the desired force projected on the current body z axis, limited."""
-    cphi, ctheta, cpsi = (np.cos(att_rad[:, i]) for i in range(3))
-    sphi, stheta, spsi = (np.sin(att_rad[:, i]) for i in range(3))
-    b3x = cphi * stheta * cpsi + sphi * spsi
-    b3y = cphi * stheta * spsi - sphi * cpsi
-    b3z = cphi * ctheta
-    u1 = force_n[:, 0] * b3x + force_n[:, 1] * b3y + force_n[:, 2] * b3z
+    c = np.cos(att_rad.T)
+    s = np.sin(att_rad.T)
+    cphi, ctheta, cpsi = c
+    sphi, stheta, spsi = s
+    cphi_stheta = cphi * stheta
+    b3x = cphi_stheta * cpsi
+    b3x += sphi * spsi
+    b3y = cphi_stheta * spsi
+    b3y -= sphi * cpsi
+    u1 = force_n[:, 0] * b3x
+    u1 += force_n[:, 1] * b3y
+    u1 += force_n[:, 2] * (cphi * ctheta)
     return clamp(u1, thrust_min_n, thrust_max_n)
 
 
@@ -86,12 +100,18 @@ def torque_inputs(rate_rad_s: np.ndarray, ang_acc_sp_rad_s2: np.ndarray,
                   inertia_kg_m2: np.ndarray, arm_m: float) -> np.ndarray:
     """U2, U3 [N] and U4 [N m] (K, 3) that give the wanted Euler accelerations under eq.10.
 
-    Inverts the angular rows of eq.10, cancelling the gyroscopic coupling terms.
+    Inverts the angular rows of eq.10, cancelling the gyroscopic coupling terms:
+    U2 = (Ix phi'' - theta' psi' (Iy - Iz)) / l, U3 = (Iy theta'' - phi' psi' (Iz - Ix)) / l,
+    U4 = Iz psi'' - phi' theta' (Ix - Iy).
     """
     ix, iy, iz = inertia_kg_m2
     dphi, dtheta, dpsi = rate_rad_s[:, 0], rate_rad_s[:, 1], rate_rad_s[:, 2]
-    out = np.empty_like(ang_acc_sp_rad_s2)
-    out[:, 0] = (ix * ang_acc_sp_rad_s2[:, 0] - dtheta * dpsi * (iy - iz)) / arm_m
-    out[:, 1] = (iy * ang_acc_sp_rad_s2[:, 1] - dphi * dpsi * (iz - ix)) / arm_m
-    out[:, 2] = iz * ang_acc_sp_rad_s2[:, 2] - dphi * dtheta * (ix - iy)
+    coupling = np.empty_like(ang_acc_sp_rad_s2)
+    coupling[:, 0] = dtheta * dpsi
+    coupling[:, 1] = dphi * dpsi
+    coupling[:, 2] = dphi * dtheta
+    coupling *= (iy - iz, iz - ix, ix - iy)
+    out = inertia_kg_m2 * ang_acc_sp_rad_s2
+    out -= coupling
+    out /= (arm_m, arm_m, 1.0)
     return out

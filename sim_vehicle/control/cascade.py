@@ -17,7 +17,7 @@ import numpy as np
 
 from sim_vehicle.control import attitude, position
 from sim_vehicle.control.allocation import Allocator
-from sim_vehicle.control.numeric import clamp, nan_to_zero
+from sim_vehicle.control.numeric import nan_to_zero
 from sim_vehicle.dynamics.state import QuadState
 from sim_vehicle.params import AirframeParams
 
@@ -96,8 +96,8 @@ class CascadeController:
         att, rate = state.att, state.att_rate
         # Position -> velocity setpoint -> acceleration setpoint.
         # Brake with at most a fraction of what the tilt limit allows horizontally.
-        acc_xy = np.minimum(gains.pos_acc_xy_m_s2,
-                            0.8 * self.g_m_s2 * np.tan(limits.tilt_max_rad))
+        tan_tilt = np.tan(limits.tilt_max_rad)
+        acc_xy = np.minimum(gains.pos_acc_xy_m_s2, (0.8 * self.g_m_s2) * tan_tilt)
         vel_sp = position.velocity_setpoint(state.pos, target.pos_m, target.vel_m_s,
                                             gains.pos_p_xy, gains.pos_p_z, acc_xy,
                                             gains.pos_acc_z_m_s2)
@@ -106,24 +106,30 @@ class CascadeController:
         acc_sp, vel_err = position.acceleration_setpoint(
             state.vel, vel_sp, target.acc_m_s2, acc_meas_m_s2, self.vel_integral,
             self.vel_p, self.vel_d)
-        thrust = attitude.thrust_vector(acc_sp, self.mass_kg, self.g_m_s2, limits.tilt_max_rad,
+        thrust = attitude.thrust_vector(acc_sp, self.mass_kg, self.g_m_s2, tan_tilt,
                                         self.thrust_min_n, self.thrust_max_n)
         # Anti-windup of the velocity integrator: freeze axes pushing into a limit.
-        freeze = np.zeros_like(vel_err, dtype=bool)
-        freeze[:, :2] = thrust.xy_limited[:, None] & (vel_err[:, :2] * acc_sp[:, :2] > 0.0)
-        freeze[:, 2] = (thrust.z_at_max & (vel_err[:, 2] > 0.0)) | (
-            thrust.z_at_min & (vel_err[:, 2] < 0.0))
-        self.vel_integral += np.where(freeze, 0.0, self.vel_i * vel_err * dt_s)
-        self.vel_integral = clamp(self.vel_integral, -gains.vel_i_max_m_s2,
-                                  gains.vel_i_max_m_s2)
+        step = self.vel_i * vel_err
+        step *= dt_s
+        push_xy = vel_err[:, :2] * acc_sp[:, :2] > 0.0
+        push_xy &= thrust.xy_limited[:, None]
+        step[:, :2][push_xy] = 0.0
+        err_z = vel_err[:, 2]
+        freeze_z = (thrust.z_at_max & (err_z > 0.0)) | (thrust.z_at_min & (err_z < 0.0))
+        step[:, 2][freeze_z] = 0.0
+        integral = self.vel_integral
+        integral += step
+        np.maximum(integral, -gains.vel_i_max_m_s2, out=integral)  # clamp in place
+        np.minimum(integral, gains.vel_i_max_m_s2, out=integral)
         # Yaw setpoint: absolute yaw, else integrate the yaw rate, else hold.
-        has_yaw = ~np.isnan(target.yaw_rad)
         yaw_rate_ff = nan_to_zero(target.yaw_rate_rad_s)
-        self.yaw_sp_rad = np.where(
-            has_yaw, target.yaw_rad, attitude.wrap_pi(self.yaw_sp_rad + yaw_rate_ff * dt_s))
+        yaw_abs = target.yaw_rad
+        self.yaw_sp_rad = np.where(yaw_abs == yaw_abs, yaw_abs,
+                                   attitude.wrap_pi(self.yaw_sp_rad + yaw_rate_ff * dt_s))
         # Thrust direction + yaw -> attitude setpoint (differential flatness).
         att_sp = np.empty_like(att)
-        att_sp[:, :2] = attitude.attitude_from_thrust(thrust.force_n, self.yaw_sp_rad)
+        att_sp[:, 0], att_sp[:, 1] = attitude.attitude_from_thrust(thrust.force_n,
+                                                                   self.yaw_sp_rad)
         att_sp[:, 2] = self.yaw_sp_rad
         u = np.empty((self.count, 4))
         u[:, 0] = attitude.collective_thrust(thrust.force_n, att, self.thrust_min_n,
@@ -131,12 +137,16 @@ class CascadeController:
         rate_sp = attitude.euler_rate_setpoint(att, att_sp, yaw_rate_ff, self.att_p,
                                                self.rate_max)
         rate_err = rate_sp - rate
-        ang_acc_sp = self.rate_p * rate_err + self.rate_integral
+        ang_acc_sp = self.rate_p * rate_err
+        ang_acc_sp += self.rate_integral
         u[:, 1:] = attitude.torque_inputs(rate, ang_acc_sp, self.inertia,
                                           self.params.arm_length_m)
         alloc = self.allocator.allocate(u)
-        self.rate_integral += np.where(alloc.saturated[:, None], 0.0,
-                                       self.rate_i * rate_err * dt_s)
-        self.rate_integral = clamp(self.rate_integral, -gains.rate_i_max_rad_s2,
-                                   gains.rate_i_max_rad_s2)
+        rate_step = self.rate_i * rate_err
+        rate_step *= dt_s
+        rate_step[alloc.saturated] = 0.0
+        rate_integral = self.rate_integral
+        rate_integral += rate_step
+        np.maximum(rate_integral, -gains.rate_i_max_rad_s2, out=rate_integral)
+        np.minimum(rate_integral, gains.rate_i_max_rad_s2, out=rate_integral)
         return ControlOutput(alloc.omega_cmd_rad_s, acc_sp, acc_sp[:, 2] > 0.0)

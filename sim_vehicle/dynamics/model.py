@@ -28,6 +28,21 @@ from sim_vehicle.dynamics.state import StateIndex as S
 from sim_vehicle.params import AirframeParams
 
 
+class _Scratch:
+    """Work arrays of :meth:`QuadModel.derivative_into` for K vehicles (no state kept)."""
+
+    def __init__(self, count: int) -> None:
+        self.cos = np.empty((3, count))
+        self.sin = np.empty((3, count))
+        self.w2 = np.empty((count, 4))
+        self.w3 = np.empty((count, 4))
+        self.u = np.empty((count, 4))
+        self.a = np.empty(count)
+        self.b = np.empty(count)
+        self.tmp = np.empty(count)
+        self.power = np.empty(count)
+
+
 class QuadModel:
     """Right-hand side of eq.10 (+ motor lag, energy) for a batch of identical airframes."""
 
@@ -44,15 +59,17 @@ class QuadModel:
         # U = w^2 @ mixer.T  (eq.1 composed with eq.6)
         self.mixer = mixer_matrix(self.k_f, self.k_tau)
         self._mixer_t = np.ascontiguousarray(self.mixer.T)
-        # Constants of the vectorised angular rows (see derivative).
-        self._pair_a = np.array([1, 0, 0])  # theta', phi', phi'
-        self._pair_b = np.array([2, 2, 1])  # psi',   psi',  theta'
-        self._coupling_coef = np.array([self.iyy - self.izz, self.izz - self.ixx,
-                                        self.ixx - self.iyy])
-        self._torque_lever = np.array([self.arm_m, self.arm_m, 1.0])
-        self._inv_inertia = 1.0 / np.array([self.ixx, self.iyy, self.izz])
+        # Constants of derivative_into: the mixer rows scaled to U1 / m, l U2 / Ix, l U3 / Iy,
+        # U4 / Iz, and the angular coupling coefficients over the inertias.
+        row_scale = np.array([1.0 / self.mass_kg, self.arm_m / self.ixx, self.arm_m / self.iyy,
+                              1.0 / self.izz])
+        self._mixer_scaled_t = np.ascontiguousarray((self.mixer * row_scale[:, None]).T)
+        self._coupling_over_inertia = np.array([(self.iyy - self.izz) / self.ixx,
+                                                (self.izz - self.ixx) / self.iyy,
+                                                (self.ixx - self.iyy) / self.izz])
         self._inv_motor_tc = 1.0 / self.motor_tc_s
         self._k_tau4 = np.full(4, self.k_tau)
+        self._scratch_by_count: dict[int, _Scratch] = {}
 
     def inputs(self, omega_rad_s: np.ndarray) -> np.ndarray:
         """U1..U4 (K, 4) from motor speeds (K, 4) via eq.1 and eq.6."""
@@ -60,39 +77,72 @@ class QuadModel:
 
     def derivative(self, x: np.ndarray, omega_cmd_rad_s: np.ndarray) -> np.ndarray:
         """dx/dt for states x (K, SIZE) with motor speed commands (K, 4) held constant."""
-        dx = np.empty_like(x)
-        att = x[:, S.ATT]
-        rate = x[:, S.ATT_RATE]
-        omega = x[:, S.OMEGA]
-        c = np.cos(att)
-        s = np.sin(att)
-        cphi, ctheta, cpsi = c[:, 0], c[:, 1], c[:, 2]
-        sphi, spsi = s[:, 0], s[:, 2]
-        u = self.inputs(omega)
-        u1_m = u[:, 0] / self.mass_kg
-        cphi_stheta = cphi * s[:, 1]
+        return self.derivative_into(x, omega_cmd_rad_s, np.empty_like(x))
 
-        dx[:, S.POS] = x[:, S.VEL]
-        acc = dx[:, S.VEL]
-        # Eq.10 translational rows: the body z axis (third column of Rz Ry Rx) times U1 / m.
-        acc[:, 0] = (cphi_stheta * cpsi + sphi * spsi) * u1_m
-        acc[:, 1] = (cphi_stheta * spsi - sphi * cpsi) * u1_m
-        acc[:, 2] = cphi * ctheta * u1_m - self.g_m_s2
-        dx[:, S.ATT] = rate
-        # Eq.10 angular rows, all three at once:
+    def derivative_into(self, x: np.ndarray, omega_cmd_rad_s: np.ndarray,
+                        out: np.ndarray) -> np.ndarray:
+        """:meth:`derivative` written into ``out`` (K, SIZE), which must not alias x.
+
+        Cost is numpy's per-call overhead at small K, so every operation writes into
+        ``out`` or into scratch buffers kept per K (about 30 calls, none allocating).
+        """
+        w = self._scratch(x.shape[0])
+        c, s = w.cos, w.sin  # (3, K): rows phi, theta, psi
+        att_t = x[:, S.ATT].T
+        np.cos(att_t, out=c)
+        np.sin(att_t, out=s)
+        omega = x[:, S.OMEGA]
+        np.multiply(omega, omega, out=w.w2)
+        # (U1 / m, l U2 / Ix, l U3 / Iy, U4 / Iz) at once: eq.1 and eq.6 with the scales folded in.
+        u = np.dot(w.w2, self._mixer_scaled_t, out=w.u)
+        u1_m = u[:, 0]
+        out[:, S.POS] = x[:, S.VEL]
+        # Eq.10 translational rows: the body z axis (third column of Rz Ry Rx) times U1 / m:
+        #   x'' = (cphi stheta cpsi + sphi spsi) U1/m = a cpsi + b spsi
+        #   y'' = (cphi stheta spsi - sphi cpsi) U1/m = a spsi - b cpsi
+        #   z'' = cphi ctheta U1/m - g,     with a = cphi stheta U1/m, b = sphi U1/m.
+        a, b, tmp = w.a, w.b, w.tmp
+        np.multiply(c[0], s[1], out=a)
+        a *= u1_m
+        np.multiply(s[0], u1_m, out=b)
+        acc_x, acc_y, acc_z = out[:, 3], out[:, 4], out[:, 5]
+        np.multiply(a, c[2], out=acc_x)
+        acc_x += np.multiply(b, s[2], out=tmp)
+        np.multiply(a, s[2], out=acc_y)
+        acc_y -= np.multiply(b, c[2], out=tmp)
+        np.multiply(c[0], c[1], out=acc_z)
+        acc_z *= u1_m
+        acc_z -= self.g_m_s2
+        out[:, S.ATT] = x[:, S.ATT_RATE]
+        # Eq.10 angular rows, all three at once (coupling coefficients over inertia folded):
         #   phi''   = [l U2 + theta' psi' (Iy - Iz)] / Ix
         #   theta'' = [l U3 + phi' psi' (Iz - Ix)] / Iy
         #   psi''   = [U4 + phi' theta' (Ix - Iy)] / Iz
-        coupling = rate[:, self._pair_a] * rate[:, self._pair_b] * self._coupling_coef
-        ang = (u[:, 1:] * self._torque_lever + coupling) * self._inv_inertia
+        i_rate = S.ATT_RATE.start
+        dphi, dtheta, dpsi = x[:, i_rate], x[:, i_rate + 1], x[:, i_rate + 2]
+        ang = out[:, S.ATT_RATE]
+        np.multiply(dtheta, dpsi, out=out[:, i_rate])
+        np.multiply(dphi, dpsi, out=out[:, i_rate + 1])
+        np.multiply(dphi, dtheta, out=out[:, i_rate + 2])
+        ang *= self._coupling_over_inertia
+        ang += u[:, 1:]
         if self.rotor_j > 0.0:
             big_omega = omega @ MOTOR_SPIN_CCW
-            ang[:, 0] -= self.rotor_j * rate[:, 1] * big_omega / self.ixx
-            ang[:, 1] += self.rotor_j * rate[:, 0] * big_omega / self.iyy
-        dx[:, S.ATT_RATE] = ang
-        dx[:, S.OMEGA] = (omega_cmd_rad_s - omega) * self._inv_motor_tc
-        dx[:, S.ENERGY] = (omega * omega * omega) @ self._k_tau4
-        return dx
+            out[:, i_rate] -= self.rotor_j * dtheta * big_omega / self.ixx
+            out[:, i_rate + 1] += self.rotor_j * dphi * big_omega / self.iyy
+        motor = out[:, S.OMEGA]
+        np.subtract(omega_cmd_rad_s, omega, out=motor)
+        motor *= self._inv_motor_tc
+        np.multiply(w.w2, omega, out=w.w3)
+        out[:, S.ENERGY] = np.dot(w.w3, self._k_tau4, out=w.power)
+        return out
+
+    def _scratch(self, count: int) -> _Scratch:
+        """This model's scratch buffers for K = count (made once per K, reused)."""
+        buf = self._scratch_by_count.get(count)
+        if buf is None:
+            buf = self._scratch_by_count[count] = _Scratch(count)
+        return buf
 
     def rotor_power_w(self, omega_rad_s: np.ndarray) -> np.ndarray:
         """Rotor shaft power sum_i k_tau w_i^3 [W], (K,)."""
