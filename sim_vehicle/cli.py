@@ -31,7 +31,7 @@ from sim_vehicle.autopilot.ports import PortBases, PortError, default_ports, par
 from sim_vehicle.autopilot.runner import Rates, VehicleHost
 from sim_vehicle.autopilot.telemetry import LinkMode
 from sim_vehicle.clock import ClockError, SimClock
-from sim_vehicle.core import BankError
+from sim_vehicle.core import CONTROL_HZ_DEFAULT, PHYSICS_HZ_DEFAULT, BankError
 from sim_vehicle.faults import FaultInput
 from sim_vehicle.lifetime import ORPHAN_MAX_SIM_S, OrphanError, OrphanRule
 from sim_vehicle.params import ParamsError, load_airframe
@@ -108,8 +108,12 @@ def vehicle_parser() -> argparse.ArgumentParser:
                    help="geodetic position of the fleet frame origin")
     p.add_argument("--mavlink-mode", choices=[m.value for m in LinkMode], default="onboard",
                    help="default stream rates as PX4's mavlink -m (default onboard)")
-    p.add_argument("--physics-hz", type=float, default=500.0)
-    p.add_argument("--control-hz", type=float, default=250.0)
+    p.add_argument("--physics-hz", type=float, default=PHYSICS_HZ_DEFAULT,
+                   help=f"RK4 physics rate, simulated time (default {PHYSICS_HZ_DEFAULT:g}: 4 ms "
+                        "steps as PX4 SITL's Gazebo and jMAVSim; within 4.3 mm of an exact "
+                        "integration over a 10 s manoeuvre, sim_vehicle/core.py)")
+    p.add_argument("--control-hz", type=float, default=CONTROL_HZ_DEFAULT,
+                   help=f"onboard cascade rate, simulated time (default {CONTROL_HZ_DEFAULT:g})")
     p.add_argument("--tick-hz", type=float, default=100.0,
                    help="autopilot/telemetry loop rate, simulated time")
     p.add_argument("--stats-json", type=Path, default=None,

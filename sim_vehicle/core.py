@@ -25,6 +25,8 @@ from sim_vehicle.dynamics.state import StateIndex as S
 from sim_vehicle.params import AirframeParams
 
 __all__ = [
+    "CONTROL_HZ_DEFAULT",
+    "PHYSICS_HZ_DEFAULT",
     "BankError",
     "BankSnapshot",
     "ControlLimits",
@@ -34,6 +36,15 @@ __all__ = [
     "VehicleBank",
     "VehicleSnapshot",
 ]
+
+# Default physics rate [Hz of simulated time]: 4 ms steps, as PX4 SITL's Gazebo default and
+# jMAVSim. Measured (tests/sim_vehicle/test_physics_rate.py): a 10 s climb/transit/descent,
+# control at 250 Hz, replayed open-loop against eq.10 by DOP853 at 1e-12 from the bank's own
+# motor commands, drifts at most 4.3 mm at 250 Hz (0.25 mm at 500 Hz; the replay has no
+# feedback, so attitude error integrates into position); flown closed-loop, the 250 Hz and
+# 500 Hz trajectories differ by at most 0.002 mm. Half the physics cost of 500 Hz.
+PHYSICS_HZ_DEFAULT = 250.0
+CONTROL_HZ_DEFAULT = 250.0
 
 # Below this speed a disarmed motor is taken as stopped [rad/s] (thrust < 1e-5 N).
 _STOPPED_RAD_S = 1.0
@@ -115,7 +126,8 @@ class VehicleBank:
     """K quadrotors, batched numpy physics (eq.1/6/10, RK4) + onboard PID cascade."""
 
     def __init__(self, params: AirframeParams, home_ned_m: np.ndarray,
-                 physics_hz: float = 500.0, control_hz: float = 250.0) -> None:
+                 physics_hz: float = PHYSICS_HZ_DEFAULT,
+                 control_hz: float = CONTROL_HZ_DEFAULT) -> None:
         home = np.asarray(home_ned_m, dtype=float)
         if home.ndim == 1:
             home = home.reshape(1, -1)

@@ -4,8 +4,9 @@ Measures, in one run and on one core, the wall time of ``physics_step`` (one RK4
 with motor lag + ground contact) and ``control_step`` (the whole PID cascade + allocation) for
 K = 1 (the single-vehicle numpy path, the peer) and batched K = 10, 100, 200 vehicles in flight.
 Reports medians and p99 per call and per vehicle, the batching speed-up against K single banks
-(ratio to the peer measured in the same run), and how many vehicles fit in real time at
-500 Hz physics + 250 Hz control on one core, derived from the measured per-step costs:
+(ratio to the peer measured in the same run), and how many vehicles fit in real time at the
+sim's default rates (250 Hz physics + 250 Hz control; --physics-hz, --control-hz) on one core,
+derived from the measured per-step costs:
 load(K) = physics_hz * t_physics(K) + control_hz * t_control(K) seconds of CPU per simulated
 second; K fits when load(K) <= 1. JSON on stdout.
 """
@@ -22,7 +23,13 @@ import numpy as np
 
 from gcs.bench.stats import MEDIAN, percentiles
 from gcs.errors import UserError
-from sim_vehicle.core import BankError, Target, VehicleBank
+from sim_vehicle.core import (
+    CONTROL_HZ_DEFAULT,
+    PHYSICS_HZ_DEFAULT,
+    BankError,
+    Target,
+    VehicleBank,
+)
 from sim_vehicle.params import load_airframe
 
 SIZES = (1, 10, 100, 200)
@@ -34,8 +41,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print JSON (the only output format)")
     parser.add_argument("--seconds", type=float, default=1.5,
                         help="wall-time budget per measured case [s] (default 1.5)")
-    parser.add_argument("--physics-hz", type=float, default=500.0)
-    parser.add_argument("--control-hz", type=float, default=250.0)
+    parser.add_argument("--physics-hz", type=float, default=PHYSICS_HZ_DEFAULT,
+                        help=f"default {PHYSICS_HZ_DEFAULT:g}, the sim's own default")
+    parser.add_argument("--control-hz", type=float, default=CONTROL_HZ_DEFAULT,
+                        help=f"default {CONTROL_HZ_DEFAULT:g}, the sim's own default")
 
 
 def _flying_bank(count: int, physics_hz: float, control_hz: float) -> VehicleBank:
@@ -148,7 +157,7 @@ def measure(budget_s: float, physics_hz: float, control_hz: float) -> dict:
             "ratio_batched_to_single": (None if measured_capacity is None
                                         else round(measured_capacity / max(single_capacity, 1),
                                                    2)),
-            "target": ">= 100 vehicles at 500 Hz physics on 2 cores with batching",
+            "target": f">= 100 vehicles at {physics_hz:g} Hz physics on 2 cores with batching",
             "target_met": measured_capacity is not None and 2 * measured_capacity >= 100,
             "checks": checks,
         },

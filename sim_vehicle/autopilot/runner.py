@@ -25,7 +25,7 @@ from sim_vehicle.autopilot.endpoint import Endpoint
 from sim_vehicle.autopilot.parameters import control_limits
 from sim_vehicle.autopilot.ports import Peer
 from sim_vehicle.clock import SimClock
-from sim_vehicle.core import Target, VehicleBank
+from sim_vehicle.core import CONTROL_HZ_DEFAULT, PHYSICS_HZ_DEFAULT, Target, VehicleBank
 from sim_vehicle.faults import FaultInput
 from sim_vehicle.params import AirframeParams
 
@@ -42,8 +42,8 @@ LATENESS_SAMPLES = 200_000
 class Rates:
     """Simulated-time rates [Hz] and the wall-time cap on ticks."""
 
-    physics_hz: float = 500.0
-    control_hz: float = 250.0
+    physics_hz: float = PHYSICS_HZ_DEFAULT  # see sim_vehicle/core.py for why 250 Hz
+    control_hz: float = CONTROL_HZ_DEFAULT
     tick_hz: float = 100.0
     max_wall_hz: float = 250.0
 
