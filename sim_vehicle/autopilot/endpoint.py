@@ -4,9 +4,17 @@ The socket is bound without SO_REUSEADDR, so a second vehicle on the same port f
 with a :class:`PortError` naming the port, instead of silently sharing it. Peers are the
 configured destinations (the API peer 14540+i, ``--gcs`` URLs) plus up to ``MAX_LEARNED``
 addresses that sent us valid MAVLink (as PX4 answers whoever talks to it). Replies to a request
-go to the requester only; telemetry and STATUSTEXT go to every peer. With fault inputs
-(``sim-vehicle --fault-port``), every datagram in and out passes the vehicle's
-:class:`~sim_vehicle.faults.VehicleFaults` first (silence, drop, delay).
+go to the requester only; telemetry and STATUSTEXT go to every peer.
+
+Coalescing (as PX4's mavlink module, which fills a UDP datagram up to the MTU): everything the
+autopilot queued since the last :meth:`Endpoint.flush` leaves, per destination, in as few
+datagrams as fit, each at most ``MTU_BYTES``; a frame is never split across datagrams and the
+order is kept. The receiver parses every frame of a datagram (gcs/link/transport.py).
+
+Faults act **per datagram**: with fault inputs (``sim-vehicle --fault-port``), every datagram
+in and out passes the vehicle's :class:`~sim_vehicle.faults.VehicleFaults` first (silence,
+drop, delay), so a dropped outbound datagram loses every frame packed into it, as a lost
+packet of a real link does, and a delayed one arrives whole and in order.
 """
 
 from __future__ import annotations
@@ -22,6 +30,9 @@ from sim_vehicle.faults import VehicleFaults
 MAX_LEARNED = 8
 MAX_DATAGRAMS_PER_READ = 256  # bounded work per wake-up
 DATAGRAM_BYTES = 65535
+# Largest datagram sent: below the 1500-byte Ethernet MTU less IP/UDP headers and tunnel
+# overheads (VPN, PPPoE), so a datagram is never fragmented on a real network; PX4 packs
+# frames up to its link's MTU in the same way. A MAVLink 2 frame is at most 280 bytes.
 MTU_BYTES = 1400
 
 
