@@ -175,12 +175,35 @@ class VehicleBank:
         self._t_requested_s += dt_s
         n_target = math.floor(self._t_requested_s * self.physics_hz + 1e-9)
         dt_phys = 1.0 / self.physics_hz
+        # Every vehicle disarmed and at rest: a control and a physics step leave the state as
+        # it is (see at_rest), so only the step counters advance.
+        compute = n_target > self._n_physics and not self.at_rest()
         for n in range(self._n_physics, n_target):
             if self._n_control / self.control_hz <= n * dt_phys + 1e-12:
-                self.control_step()
+                if compute:
+                    self.control_step()
                 self._n_control = math.floor(n * dt_phys * self.control_hz + 1e-9) + 1
-            self.physics_step(dt_phys)
+            if compute:
+                self.physics_step(dt_phys)
             self._n_physics = n + 1
+
+    def at_rest(self) -> bool:
+        """Every vehicle disarmed, resting level and still on its ground, motors stopped and
+        commanded to zero, controller integrators cleared and yaw setpoint at its yaw: the
+        fixed point of :meth:`control_step` + :meth:`physics_step` (gravity pulls the vehicle
+        below the ground, the contact puts it back exactly: z = ground, speeds and rates 0,
+        x, y and yaw from before; with the motors stopped no energy is added). Checked once
+        per :meth:`step` call, so a ground full of idle vehicles costs nothing to simulate."""
+        if self.armed.any() or not self.resting.all():
+            return False
+        x = self.state.data
+        ctl = self.controller
+        return bool(not self.omega_cmd_rad_s.any() and not x[:, S.VEL.start:S.ATT.start + 2].any()
+                    and not x[:, S.ATT_RATE.start:S.OMEGA.stop].any()
+                    and (x[:, S.POS.start + S.Z] == self.ground_z_m).all()
+                    and not self.acc_m_s2.any() and not ctl.vel_integral.any()
+                    and not ctl.rate_integral.any()
+                    and (ctl.yaw_sp_rad == x[:, S.ATT.start + S.YAW]).all())
 
     def physics_step(self, dt_s: float) -> None:
         """One RK4 step of dt_s [s] for all vehicles, then ground contact (no scheduling and no
