@@ -20,6 +20,7 @@ fall back to pymavlink.
 
 from __future__ import annotations
 
+import operator
 import os
 import struct
 
@@ -74,7 +75,10 @@ class _Layout:
             attrs.append(f"_{name}_raw" if is_char else name)  # pymavlink keeps text raw
             arrays.append(bool(cls.array_lengths[k]) and not is_char)
         pack, names = self.unpacker.pack, tuple(attrs)
-        if not any(arrays):
+        if not any(arrays) and len(names) > 1:
+            fields_of = operator.attrgetter(*names)  # C-speed: a tuple in wire order
+            self.payload = lambda m: pack(*fields_of(m))
+        elif not any(arrays):
             self.payload = lambda m: pack(*[getattr(m, a) for a in names])
         else:
             fields = tuple(zip(names, arrays, strict=True))

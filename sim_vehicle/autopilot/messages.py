@@ -102,7 +102,7 @@ def system_time(v: VehicleView) -> Msg:
 
 def attitude(v: VehicleView) -> Msg:
     s = v.snap
-    p, q, r = (float(x) for x in s.rates_frd_rad_s)
+    p, q, r = s.rates_frd_rad_s.tolist()  # Python floats, as float() gives
     return v.mav.attitude_encode(v.time_boot_ms, s.roll_rad, s.pitch_rad, s.yaw_rad, p, q, r)
 
 
@@ -118,13 +118,13 @@ def quaternion_wxyz(roll: float, pitch: float, yaw: float) -> tuple[float, float
 def attitude_quaternion(v: VehicleView) -> Msg:
     s = v.snap
     w, x, y, z = quaternion_wxyz(s.roll_rad, s.pitch_rad, s.yaw_rad)
-    p, q, r = (float(c) for c in s.rates_frd_rad_s)
+    p, q, r = s.rates_frd_rad_s.tolist()
     return v.mav.attitude_quaternion_encode(v.time_boot_ms, w, x, y, z, p, q, r)
 
 
 def local_position_ned(v: VehicleView) -> Msg:
-    x, y, z = (float(c) for c in v.local(v.snap.pos_ned_m))
-    vx, vy, vz = (float(c) for c in v.snap.vel_ned_m_s)
+    x, y, z = v.local(v.snap.pos_ned_m).tolist()
+    vx, vy, vz = v.snap.vel_ned_m_s.tolist()
     return v.mav.local_position_ned_encode(v.time_boot_ms, x, y, z, vx, vy, vz)
 
 
@@ -133,10 +133,10 @@ def _heading_cdeg(yaw_rad: float) -> int:
 
 
 def global_position_int(v: VehicleView) -> Msg:
-    n, e, d = (float(c) for c in v.snap.pos_ned_m)
+    n, e, d = v.snap.pos_ned_m.tolist()
     lat, lon, alt = v.geo.to_geodetic(n, e, d)
     rel = v.commander.home_ned_m[2] - d
-    vn, ve, vd = (round(100.0 * float(c)) for c in v.snap.vel_ned_m_s)
+    vn, ve, vd = (round(100.0 * c) for c in v.snap.vel_ned_m_s.tolist())
     return v.mav.global_position_int_encode(v.time_boot_ms, round(lat * 1e7),
                                             round(lon * 1e7), round(alt * 1000),
                                             round(rel * 1000), vn, ve, vd,
