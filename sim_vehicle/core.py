@@ -225,11 +225,14 @@ class VehicleBank:
         idle = self.armed & self.resting & ~(self.has_target & out.wants_lift)
         off = ~self.armed
         cmd = out.omega_cmd_rad_s
+        self.omega_cmd_rad_s = cmd
+        held = idle | off
+        if not held.any():  # every vehicle flying: nothing to override (the common case)
+            return
         cmd[idle] = self.params.omega_min_rad_s
         cmd[off] = 0.0
-        self.omega_cmd_rad_s = cmd
-        self.controller.reset(idle | off, state.att[:, S.YAW])
-        stopped = off & (state.omega.max(axis=1) < _STOPPED_RAD_S)
+        self.controller.reset(held, state.att[:, S.YAW])
+        stopped = off & (np.maximum.reduce(state.omega, axis=1) < _STOPPED_RAD_S)
         if stopped.any():
             state.omega[stopped] = 0.0
 
