@@ -61,7 +61,7 @@ def test_bad_calls_are_rejected():
 
 
 def test_time_advances_in_physics_steps_and_remainders_carry_over():
-    bank = _bank()
+    bank = _bank(physics_hz=500.0)  # 2 ms steps (the default is 4 ms): the counts below
     calls = {"control": 0, "physics": 0}
     control, physics = bank.control_step, bank.physics_step
 
@@ -116,7 +116,7 @@ def test_snapshot_is_ned_frd():
 
 
 def test_energy_is_the_integral_of_rotor_power():
-    bank = _bank()
+    bank = _bank(physics_hz=500.0)  # a physics step per 2 ms sample below
     bank.set_armed(0, True)
     bank.set_target(0, Target(pos_ned_m=np.array([3.0, 1.0, -5.0])))
     dt = 1.0 / 500.0
