@@ -62,6 +62,7 @@ def test_bad_calls_are_rejected():
 
 def test_time_advances_in_physics_steps_and_remainders_carry_over():
     bank = _bank(physics_hz=500.0)  # 2 ms steps (the default is 4 ms): the counts below
+    bank.set_armed(0, True)  # idling motors: a bank at rest would skip its steps (at_rest)
     calls = {"control": 0, "physics": 0}
     control, physics = bank.control_step, bank.physics_step
 
