@@ -18,13 +18,15 @@ from sim_vehicle.control.attitude import wrap_pi
 from sim_vehicle.control.cascade import CascadeController, LimitArrays, TargetArrays
 from sim_vehicle.control.limits import ControlLimits, LimitsError
 from sim_vehicle.dynamics.ground import apply_ground_contact
-from sim_vehicle.dynamics.integrator import rk4_step
+from sim_vehicle.dynamics.integrator import Rk4
 from sim_vehicle.dynamics.model import QuadModel, body_rates_flu
 from sim_vehicle.dynamics.state import QuadState
 from sim_vehicle.dynamics.state import StateIndex as S
 from sim_vehicle.params import AirframeParams
 
 __all__ = [
+    "CONTROL_HZ_DEFAULT",
+    "PHYSICS_HZ_DEFAULT",
     "BankError",
     "BankSnapshot",
     "ControlLimits",
@@ -34,6 +36,15 @@ __all__ = [
     "VehicleBank",
     "VehicleSnapshot",
 ]
+
+# Default physics rate [Hz of simulated time]: 4 ms steps, as PX4 SITL's Gazebo default and
+# jMAVSim. Measured (tests/sim_vehicle/test_physics_rate.py): a 10 s climb/transit/descent,
+# control at 250 Hz, replayed open-loop against eq.10 by DOP853 at 1e-12 from the bank's own
+# motor commands, drifts at most 4.3 mm at 250 Hz (0.25 mm at 500 Hz; the replay has no
+# feedback, so attitude error integrates into position); flown closed-loop, the 250 Hz and
+# 500 Hz trajectories differ by at most 0.002 mm. Half the physics cost of 500 Hz.
+PHYSICS_HZ_DEFAULT = 250.0
+CONTROL_HZ_DEFAULT = 250.0
 
 # Below this speed a disarmed motor is taken as stopped [rad/s] (thrust < 1e-5 N).
 _STOPPED_RAD_S = 1.0
@@ -115,7 +126,8 @@ class VehicleBank:
     """K quadrotors, batched numpy physics (eq.1/6/10, RK4) + onboard PID cascade."""
 
     def __init__(self, params: AirframeParams, home_ned_m: np.ndarray,
-                 physics_hz: float = 500.0, control_hz: float = 250.0) -> None:
+                 physics_hz: float = PHYSICS_HZ_DEFAULT,
+                 control_hz: float = CONTROL_HZ_DEFAULT) -> None:
         home = np.asarray(home_ned_m, dtype=float)
         if home.ndim == 1:
             home = home.reshape(1, -1)
@@ -134,6 +146,7 @@ class VehicleBank:
         self.model = QuadModel(params)
         self.controller = CascadeController(params, self.count)
         self.state = QuadState.zeros(self.count)
+        self._rk4 = Rk4(self.state.data.shape)
         self.state.pos[:] = frames.vec_ned_to_nwu(home)
         self.ground_z_m = self.state.pos[:, S.Z].copy()
         self.omega_cmd_rad_s = np.zeros((self.count, 4))
@@ -162,21 +175,46 @@ class VehicleBank:
         self._t_requested_s += dt_s
         n_target = math.floor(self._t_requested_s * self.physics_hz + 1e-9)
         dt_phys = 1.0 / self.physics_hz
+        # Every vehicle disarmed and at rest: a control and a physics step leave the state as
+        # it is (see at_rest), so only the step counters advance.
+        compute = n_target > self._n_physics and not self.at_rest()
         for n in range(self._n_physics, n_target):
             if self._n_control / self.control_hz <= n * dt_phys + 1e-12:
-                self.control_step()
+                if compute:
+                    self.control_step()
                 self._n_control = math.floor(n * dt_phys * self.control_hz + 1e-9) + 1
-            self.physics_step(dt_phys)
+            if compute:
+                self.physics_step(dt_phys)
             self._n_physics = n + 1
+
+    def at_rest(self) -> bool:
+        """Every vehicle disarmed, resting level and still on its ground, motors stopped and
+        commanded to zero, controller integrators cleared and yaw setpoint at its yaw: the
+        fixed point of :meth:`control_step` + :meth:`physics_step` (gravity pulls the vehicle
+        below the ground, the contact puts it back exactly: z = ground, speeds and rates 0,
+        x, y and yaw from before; with the motors stopped no energy is added). Checked once
+        per :meth:`step` call, so a ground full of idle vehicles costs nothing to simulate."""
+        if self.armed.any() or not self.resting.all():
+            return False
+        x = self.state.data
+        ctl = self.controller
+        return bool(not self.omega_cmd_rad_s.any() and not x[:, S.VEL.start:S.ATT.start + 2].any()
+                    and not x[:, S.ATT_RATE.start:S.OMEGA.stop].any()
+                    and (x[:, S.POS.start + S.Z] == self.ground_z_m).all()
+                    and not self.acc_m_s2.any() and not ctl.vel_integral.any()
+                    and not ctl.rate_integral.any()
+                    and (ctl.yaw_sp_rad == x[:, S.ATT.start + S.YAW]).all())
 
     def physics_step(self, dt_s: float) -> None:
         """One RK4 step of dt_s [s] for all vehicles, then ground contact (no scheduling and no
         change of t_s: use :meth:`step`; public for benchmarks and tests)."""
         x = self.state.data
         cmd = self.omega_cmd_rad_s
-        x_new = rk4_step(lambda s: self.model.derivative(s, cmd), x, dt_s)
+        derivative_into = self.model.derivative_into
+        x_new = self._rk4.step(lambda s, out: derivative_into(s, cmd, out), x, dt_s)
         self.resting = apply_ground_contact(x_new, x, self.ground_z_m, self.model)
-        self.acc_m_s2 = (x_new[:, S.VEL] - x[:, S.VEL]) / dt_s
+        acc = np.subtract(x_new[:, S.VEL], x[:, S.VEL], out=self.acc_m_s2)
+        acc /= dt_s
         self.state.data = x_new
 
     def control_step(self) -> None:
@@ -187,11 +225,14 @@ class VehicleBank:
         idle = self.armed & self.resting & ~(self.has_target & out.wants_lift)
         off = ~self.armed
         cmd = out.omega_cmd_rad_s
+        self.omega_cmd_rad_s = cmd
+        held = idle | off
+        if not held.any():  # every vehicle flying: nothing to override (the common case)
+            return
         cmd[idle] = self.params.omega_min_rad_s
         cmd[off] = 0.0
-        self.omega_cmd_rad_s = cmd
-        self.controller.reset(idle | off, state.att[:, S.YAW])
-        stopped = off & (state.omega.max(axis=1) < _STOPPED_RAD_S)
+        self.controller.reset(held, state.att[:, S.YAW])
+        stopped = off & (np.maximum.reduce(state.omega, axis=1) < _STOPPED_RAD_S)
         if stopped.any():
             state.omega[stopped] = 0.0
 
