@@ -52,9 +52,10 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.enviro
 # keeps its ports.
 SWARM_BIND_BASE, SWARM_PEER_BASE = 30000, 20000
 FIRST_INSTANCE, LAST_INSTANCE = 27, 253
-BLOCK_SIZE = 45  # a run binds 44 instances' default ports (see the ``instances`` users)
-# Blocks tried first: above the fixed instances (≤ 105) older checkouts of the suite use.
-BLOCK_ORDER = (2, 3, 4, 0, 1)
+BLOCK_SIZE = 53  # a run binds 52 instances' default ports (see the ``instances`` users)
+# Four blocks fit below LAST_INSTANCE; tried first: above the fixed instances (≤ 105) older
+# checkouts of the suite use.
+BLOCK_ORDER = (2, 3, 0, 1)
 
 
 class InstanceBlock:

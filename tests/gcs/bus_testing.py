@@ -19,22 +19,57 @@ from multiprocessing.connection import Connection
 import numpy as np
 
 from gcs.bus.config import BusConfig, add_bus_arguments, bus_config_from_args
-from gcs.bus.zenoh_bus import ZenohBus
+from gcs.bus.zenoh_bus import BusOpenError, ZenohBus
 from gcs.model.vehicle import LandedState, VehicleState
 
-BASE_PORT = 17447
+_HANDED_OUT: set[int] = set()  # ports free_port gave this process (each test gets a new one)
 
 
-def free_port(offset: int) -> int:
-    """The first port at or after ``BASE_PORT + offset`` that TCP can bind on loopback."""
-    for port in range(BASE_PORT + offset, BASE_PORT + offset + 400, 97):
+def free_port() -> int:
+    """A TCP port on loopback that the OS chose just now (bind port 0, read it, close), never
+    one this process was given before (no lingering connection of an earlier test reaches it).
+    Another process may bind it before the caller does: :func:`open_listening_bus` retries."""
+    while True:
         with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port not in _HANDED_OUT:
+            _HANDED_OUT.add(port)
+            return port
+
+
+def _binds(port: int) -> bool:
+    """Whether ``port`` binds on loopback now for both TCP and UDP."""
+    for kind in (socket.SOCK_STREAM, socket.SOCK_DGRAM):
+        with socket.socket(socket.AF_INET, kind) as s:
             try:
                 s.bind(("127.0.0.1", port))
             except OSError:
-                continue
-            return port
-    raise RuntimeError(f"no free loopback port near {BASE_PORT + offset}")
+                return False
+    return True
+
+
+def free_port_run(count: int) -> int:
+    """The first of ``count`` consecutive loopback ports (TCP and UDP) that all bind now,
+    starting at a port the OS chose (for programs that take a first port and count on)."""
+    for _ in range(100):
+        first = free_port()
+        if all(_binds(p) for p in range(first, first + count)):
+            _HANDED_OUT.update(range(first, first + count))
+            return first
+    raise RuntimeError(f"no {count} consecutive free loopback ports in 100 tries")
+
+
+def open_listening_bus(make_config: Callable[[str], BusConfig]) -> tuple[ZenohBus, str]:
+    """A ZenohBus listening on a free loopback port: ``make_config(endpoint)`` gives its
+    config. Returns (bus, endpoint). If another process bound the port between
+    :func:`free_port` and Zenoh's bind (BusOpenError), it tries once more on a new port."""
+    where = endpoint(free_port())
+    try:
+        return ZenohBus(make_config(where)), where
+    except BusOpenError:  # taken in between by another process: once more, on a new port
+        where = endpoint(free_port())
+        return ZenohBus(make_config(where)), where
 
 
 def endpoint(port: int) -> str:

@@ -9,11 +9,10 @@ GroundLink on a UDP port and a bare pymavlink peer as the vehicle (tests/gcs/lin
 from __future__ import annotations
 
 import asyncio
-import itertools
 import threading
 
 import numpy as np
-from bus_testing import endpoint, free_port
+from bus_testing import open_listening_bus
 from link_testing import RawPeer, run
 
 from gcs.bus import VehicleTrajectory
@@ -24,7 +23,6 @@ from gcs.link.mavlink_env import mavlink
 from gcs.model.trajectory import Trajectory
 from gcs.workers.bridge import Bridge
 
-_ports = itertools.count(31)
 HOVER = np.array([0.0, 0.0, -2.0])
 GOAL = np.array([3.0, 0.0, -2.0])
 
@@ -39,9 +37,9 @@ async def until(predicate, timeout_s: float = 5.0) -> None:
 
 
 def test_reinstall_runs_on_the_loop_and_only_for_the_current_reference():
-    port = free_port(next(_ports))
-    sub = ZenohBus(BusConfig(fleet="bt", listen=(endpoint(port),), open_delay_s=0.05))
-    pub = ZenohBus(BusConfig(fleet="bt", connect=(endpoint(port),), open_delay_s=0.05))
+    sub, where = open_listening_bus(
+        lambda listen: BusConfig(fleet="bt", listen=(listen,), open_delay_s=0.05))
+    pub = ZenohBus(BusConfig(fleet="bt", connect=(where,), open_delay_s=0.05))
 
     async def scenario():
         assert pub.wait_connected(5.0)

@@ -5,14 +5,13 @@ clock (ordered by epoch; a late subscriber served by the beacon's re-publication
 from __future__ import annotations
 
 import asyncio
-import itertools
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from bus_testing import endpoint, free_port, sample_state
+from bus_testing import open_listening_bus, sample_state
 
 from gcs.bus import (
     BusClosedError,
@@ -35,7 +34,6 @@ from gcs.model.vehicle import VehicleState
 from gcs.workers.mission_clock import MissionClockBeacon
 
 WAIT_S = 3.0
-_ports = itertools.count(3)  # a fresh port per test: no lingering connection to an old one
 
 
 @dataclass
@@ -56,9 +54,9 @@ def pair(request) -> Iterator[Pair]:
         net = MemoryNetwork()
         buses = [MemoryBus(net, fleet="t"), MemoryBus(net, fleet="t")]
     else:
-        port = free_port(next(_ports))
-        sub = ZenohBus(BusConfig(fleet="t", listen=(endpoint(port),), open_delay_s=0.05))
-        pub = ZenohBus(BusConfig(fleet="t", connect=(endpoint(port),), open_delay_s=0.05))
+        sub, where = open_listening_bus(  # a fresh port per test: no lingering connection
+            lambda listen: BusConfig(fleet="t", listen=(listen,), open_delay_s=0.05))
+        pub = ZenohBus(BusConfig(fleet="t", connect=(where,), open_delay_s=0.05))
         buses = [pub, sub]
         assert pub.wait_connected(WAIT_S)
     yield Pair(*buses)

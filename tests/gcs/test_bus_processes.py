@@ -17,7 +17,15 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from bus_testing import endpoint, free_port, sample_index, sample_state, spawned_publisher
+from bus_testing import (
+    endpoint,
+    free_port,
+    free_port_run,
+    open_listening_bus,
+    sample_index,
+    sample_state,
+    spawned_publisher,
+)
 
 from gcs.bus import BusConfig, BusMode
 from gcs.bus.zenoh_bus import BusForkError, BusOpenError, ZenohBus
@@ -63,6 +71,24 @@ def start_peer(started: list[subprocess.Popen], *args: str) -> subprocess.Popen:
     return proc
 
 
+def start_router(started: list[subprocess.Popen]) -> tuple[subprocess.Popen, int]:
+    """``gcs router --watch`` on a free port, ready; once more on a new port if another
+    process bound the port first (the router then exits with its one-line error)."""
+    for attempt in range(2):
+        port = free_port()
+        router = start(started, "-m", "gcs.cli", "router", "--listen", endpoint(port),
+                       "--watch", "--fleet", "p")
+        ready, _, _ = select.select([router.stdout], [], [], WAIT_S)
+        line = router.stdout.readline() if ready else ""
+        if line or attempt == 1:
+            break
+    assert line, f"gcs router exited ({router.poll()}) on two free ports"
+    ready = json.loads(line)
+    assert ready["event"] == "ready"
+    assert ready["listen"] == [endpoint(port)]
+    return router, port
+
+
 def exact_and_ordered(states: list[VehicleState]) -> bool:
     """Every received state is bit-for-bit the one sent, in send order per vehicle."""
     last: dict[int, int] = {}
@@ -80,11 +106,11 @@ def exact_and_ordered(states: list[VehicleState]) -> bool:
 
 
 def test_a_subprocess_peer_publishes_and_this_process_receives(processes) -> None:
-    port = free_port(31)
     got: list[VehicleState] = []
-    with ZenohBus(BusConfig(fleet="p", listen=(endpoint(port),), **FAST)) as bus:
+    bus, where = open_listening_bus(lambda listen: BusConfig(fleet="p", listen=(listen,), **FAST))
+    with bus:
         bus.subscribe_states(got.append)
-        start_peer(processes, "--connect", endpoint(port), "--vehicles", "1,2")
+        start_peer(processes, "--connect", where, "--vehicles", "1,2")
         assert bus.wait_for(lambda: sum(s.vehicle_id == 2 for s in got) >= 20, WAIT_S)
         snapshot = list(got)
     assert {s.vehicle_id for s in snapshot} == {1, 2}
@@ -92,14 +118,14 @@ def test_a_subprocess_peer_publishes_and_this_process_receives(processes) -> Non
 
 
 def test_a_spawned_peer_publishes_and_the_parent_receives() -> None:
-    port = free_port(37)
     ctx = multiprocessing.get_context("spawn")
     parent_end, child_end = ctx.Pipe()
     got: list[VehicleState] = []
-    with ZenohBus(BusConfig(fleet="p", listen=(endpoint(port),), **FAST)) as bus:
+    bus, where = open_listening_bus(lambda listen: BusConfig(fleet="p", listen=(listen,), **FAST))
+    with bus:
         bus.subscribe_states(got.append)
         child = ctx.Process(target=spawned_publisher, args=(
-            BusConfig(fleet="p", connect=(endpoint(port),), **FAST), [9], 10.0, child_end))
+            BusConfig(fleet="p", connect=(where,), **FAST), [9], 10.0, child_end))
         child.start()
         try:
             assert parent_end.poll(WAIT_S), "the spawned peer did not report ready"
@@ -142,11 +168,11 @@ def test_a_forked_child_is_refused_a_bus_instead_of_hanging() -> None:
 
 
 def test_a_sigkilled_worker_is_seen_gone_within_a_bounded_time(processes) -> None:
-    port = free_port(43)
-    with ZenohBus(BusConfig(fleet="p", listen=(endpoint(port),), **FAST)) as bus:
+    bus, where = open_listening_bus(lambda listen: BusConfig(fleet="p", listen=(listen,), **FAST))
+    with bus:
         changes: list[tuple[str, bool]] = []
         bus.subscribe_workers(lambda name, alive: changes.append((name, alive)))
-        worker = start_peer(processes, "--connect", endpoint(port), "--worker", "w1")
+        worker = start_peer(processes, "--connect", where, "--worker", "w1")
         assert bus.wait_for(lambda: bus.alive_workers() == {"w1"}, WAIT_S)
         t0 = time.monotonic()
         os.kill(worker.pid, signal.SIGKILL)
@@ -158,12 +184,12 @@ def test_a_sigkilled_worker_is_seen_gone_within_a_bounded_time(processes) -> Non
 
 
 def test_a_hung_worker_is_seen_gone_after_the_lease(processes) -> None:
-    port = free_port(47)
     lease_s = 0.5
-    with ZenohBus(BusConfig(fleet="p", listen=(endpoint(port),), lease_s=lease_s,
-                            **FAST)) as bus:
+    bus, where = open_listening_bus(lambda listen: BusConfig(
+        fleet="p", listen=(listen,), lease_s=lease_s, **FAST))
+    with bus:
         bus.subscribe_workers()
-        worker = start_peer(processes, "--connect", endpoint(port), "--worker", "w1",
+        worker = start_peer(processes, "--connect", where, "--worker", "w1",
                             "--lease-s", str(lease_s))
         assert bus.wait_for(lambda: bus.alive_workers() == {"w1"}, WAIT_S)
         t0 = time.monotonic()
@@ -178,12 +204,7 @@ def test_a_hung_worker_is_seen_gone_after_the_lease(processes) -> None:
 
 
 def test_clients_talk_through_gcs_router_and_see_a_worker_die(processes) -> None:
-    port = free_port(53)
-    router = start(processes, "-m", "gcs.cli", "router", "--listen", endpoint(port),
-                   "--watch", "--fleet", "p")
-    ready = read_event(router)
-    assert ready["event"] == "ready"
-    assert ready["listen"] == [endpoint(port)]
+    router, port = start_router(processes)
     client = {"fleet": "p", "mode": BusMode.CLIENT, "connect": (endpoint(port),), **FAST}
     got: list[VehicleState] = []
     with ZenohBus(BusConfig(**client)) as bus:
@@ -206,11 +227,11 @@ def test_clients_talk_through_gcs_router_and_see_a_worker_die(processes) -> None
 
 
 def test_open_failures_are_bus_open_errors_naming_the_endpoints() -> None:
-    port = free_port(59)
-    with pytest.raises(BusOpenError, match=f"connect=\\['tcp/127.0.0.1:{port}'\\]"):
-        ZenohBus(BusConfig(mode=BusMode.CLIENT, connect=(endpoint(port),)))
-    with socket.socket() as taken:
-        taken.bind(("127.0.0.1", port))
+    with socket.socket() as taken:  # bound, not listening: a connect is refused, no race
+        taken.bind(("127.0.0.1", 0))
+        port = taken.getsockname()[1]
+        with pytest.raises(BusOpenError, match=f"connect=\\['tcp/127.0.0.1:{port}'\\]"):
+            ZenohBus(BusConfig(mode=BusMode.CLIENT, connect=(endpoint(port),)))
         taken.listen()
         with pytest.raises(BusOpenError, match="listen"):
             ZenohBus(BusConfig(listen=(endpoint(port),)))
@@ -228,7 +249,7 @@ def test_gcs_router_refuses_a_bad_endpoint_in_one_line(capsys) -> None:
 def test_bench_bus_delivers_every_state_on_every_transport(capsys) -> None:
     from gcs.cli import main
 
-    port = free_port(61)
+    port = free_port_run(4)  # bench bus takes 4 consecutive ports from --port
     assert main(["bench", "bus", "--vehicles", "5", "--seconds", "0.3", "--burst", "300",
                  "--port", str(port), "--codec-repeats", "500"]) == 0
     doc = json.loads(capsys.readouterr().out)
@@ -253,3 +274,21 @@ def test_a_program_that_forgets_close_still_exits(processes) -> None:
     proc = start(processes, "-c", code)
     assert read_event(proc) == {"event": "ready"}
     assert proc.wait(timeout=WAIT_S) == 0
+
+
+def test_a_listening_bus_whose_port_was_taken_in_between_opens_on_a_new_one(monkeypatch):
+    """The race free_port leaves open (another process binds the port before Zenoh does) is
+    met by one more try on a fresh port, not by a failed test."""
+    import bus_testing
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        first = taken.getsockname()[1]
+        ports = iter([first, bus_testing.free_port()])
+        monkeypatch.setattr(bus_testing, "free_port", lambda: next(ports))
+        bus, where = bus_testing.open_listening_bus(
+            lambda listen: BusConfig(fleet="p", listen=(listen,), **FAST))
+        with bus:
+            assert where != endpoint(first)
+            assert bus.config.listen == (where,)

@@ -9,14 +9,13 @@ N 9 E −6 and N 9 E 6 at 7.5 m height, 1 m/s, from t = 0), not with MovingObsta
 from __future__ import annotations
 
 import asyncio
-import itertools
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from bus_testing import endpoint, free_port
+from bus_testing import open_listening_bus
 
 from gcs.bus.config import BusConfig
 from gcs.bus.zenoh_bus import ZenohBus
@@ -28,15 +27,14 @@ from gcs.workers.mission_clock import ClockedPlan, ClockTimeoutError, wait_for_c
 from gcs.workers.obstacles import ObstaclePublisher
 
 ROOT = Path(__file__).resolve().parents[2]
-_ports = itertools.count(61, 3)
 WAIT_S = 5.0
 
 
 @pytest.fixture
 def pair():
-    port = free_port(next(_ports))
-    sub = ZenohBus(BusConfig(fleet="cp", listen=(endpoint(port),), open_delay_s=0.05))
-    pub = ZenohBus(BusConfig(fleet="cp", connect=(endpoint(port),), open_delay_s=0.05))
+    sub, where = open_listening_bus(
+        lambda listen: BusConfig(fleet="cp", listen=(listen,), open_delay_s=0.05))
+    pub = ZenohBus(BusConfig(fleet="cp", connect=(where,), open_delay_s=0.05))
     assert pub.wait_connected(WAIT_S)
     yield pub, sub
     pub.close()

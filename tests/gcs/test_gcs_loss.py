@@ -41,7 +41,6 @@ from tests.gcs.test_fly_cli import StderrLines, pid_gone, scenario_copy
 pytestmark = pytest.mark.integration
 
 GCS = str(Path(sys.executable).with_name("gcs"))
-FIRST_INSTANCE = 96  # per_vehicle scheme, instances >= 10: the GCS listens on 20000 + i
 COM_OF_LOSS_T_S = 1.0  # the sim's default, within the preflight policy (not changed)
 COM_DL_LOSS_T_S = 10.0
 MPC_LAND_SPEED_M_S = 0.7
@@ -139,11 +138,13 @@ def contact_ratio(positions: dict[int, list], radius_m: float, vertical_m: float
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_killed_ground_station_vehicles_hold_then_land_and_disarm_without_contact(tmp_path):
-    path = scenario_copy(tmp_path, FIRST_INSTANCE)
+def test_killed_ground_station_vehicles_hold_then_land_and_disarm_without_contact(tmp_path,
+                                                                                   instances):
+    first = instances.take(4)  # this run's own ports (per_vehicle scheme, instances >= 10)
+    path = scenario_copy(tmp_path, first)
     sc = load_scenario(path)
     sysids = list(sc.fleet.sysids)
-    ports = [20000 + FIRST_INSTANCE + k for k in range(len(sysids))]
+    ports = [20000 + first + k for k in range(len(sysids))]  # the GCS's (docs/sim_vehicle.md)
     proc = subprocess.Popen([GCS, "fly", str(path), "-v"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     stderr = StderrLines(proc)

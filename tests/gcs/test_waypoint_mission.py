@@ -302,8 +302,8 @@ def flown_min_ratio(tracks: dict[int, np.ndarray], h_m: float, v_m: float,
 
 
 @pytest.mark.integration
-def test_fly_hello4_straight_end_to_end(tmp_path):
-    path = scenario_copy(tmp_path, 108)
+def test_fly_hello4_straight_end_to_end(tmp_path, instances):
+    path = scenario_copy(tmp_path, instances.take(4))
     tlog = tmp_path / "straight.tlog"
     done = subprocess.run([GCS, "fly", str(path), "--planner", "straight", "--tlog", str(tlog)],
                           capture_output=True, text=True, timeout=120, cwd=tmp_path)
