@@ -39,6 +39,20 @@ def _crossing_obstacle(t0_s):
                           speed_m_s=1.0, mode=PathMode.STOP, start_time_s=t0_s - 0.5)
 
 
+# Measured sizes below: these runs are deterministic (same figures in 3 runs each, 2026-12-18;
+# printed from the test's own variables).
+# The linear-model runs end 2 s after the reference stops (t = 22 s vs 20 s): the vehicle is
+# still settling from its swerve onto the end point. Measured 0.011 m; bar ~3x that.
+END_SETTLE_M = 0.035
+# Inside the safety distance at a 20 Hz grid point: OSQP solves to eps_abs = eps_rel = 1e-3
+# and the planes' normals are only re-aimed past normal_update_deg. Measured 3.9 mm inside
+# (APF off; APF on stays 9.4 mm outside); bar ~3x that.
+SOLVER_INSIDE_M = 0.012
+# The head-on pair ends 2 s after the references stop (t = 14 s vs 12 s), still settling onto
+# the end points from the swerve. Measured 0.012 m; bar ~3x that.
+HEAD_ON_SETTLE_M = 0.04
+
+
 def _safe_distance():
     return 0.5 + SPEC.vehicle_radius_m + MpcParams().obstacle_margin_m
 
@@ -64,8 +78,8 @@ def test_crossing_obstacle_avoided_with_safety_distance_on_linear_model(apf_on):
     assert gap < 0.5 + SPEC.vehicle_radius_m
     assert planes_seen > 0
     assert fallbacks == 0
-    assert min_dist >= _safe_distance() - 0.02
-    assert np.linalg.norm(x[:3] - np.array([15.0, 0, -2])) < 0.3  # and it still gets there
+    assert min_dist >= _safe_distance() - SOLVER_INSIDE_M
+    assert np.linalg.norm(x[:3] - np.array([15.0, 0, -2])) < END_SETTLE_M  # it still gets there
 
 
 def test_crossing_obstacle_avoided_on_sim_vehicle_dynamics():
@@ -95,9 +109,11 @@ def test_crossing_obstacle_avoided_on_sim_vehicle_dynamics():
             pos = bank.snapshot(0).pos_ned_m
             min_dist = min(min_dist, np.linalg.norm(pos - obstacle.position_at(bank.t_s)))
     assert fallbacks == 0
-    # The attitude loop lags the acceleration feed-forward: allow 5 cm of the 0.55 m margin.
+    # The attitude loop lags the acceleration feed-forward: allow 5 cm of the 0.55 m margin
+    # (measured: it stayed 0.022 m outside, 3 deterministic runs, 2026-12-18, sim_vehicle of
+    # that day; the allowance is kept for the lag of a changed airframe or integrator).
     assert min_dist >= _safe_distance() - 0.05
-    assert min_dist < _safe_distance() + 0.3  # it did have to swerve (the test can fail)
+    assert min_dist < _safe_distance() + 0.3  # it did have to swerve (measured +0.022 m)
     assert bank.snapshot(0).pos_ned_m[0] > 7.0  # past the crossing point (x = 5), on its way
 
 
@@ -122,8 +138,11 @@ def test_two_vehicles_head_on_each_swerve_about_half():
         dev_b = max(dev_b, float(np.hypot(xb[1] + 0.05, xb[2] + 3.0)))
     full = SPEC.horizontal_m + MpcParams().neighbour_margin_m  # 0.9 m: one vehicle alone
     assert min_ratio >= 1.0
+    # "About half" each: neither takes more than 70 % of a lone swerve (measured 45 % each).
     assert dev_a < 0.7 * full
     assert dev_b < 0.7 * full
-    assert dev_a + dev_b >= full - 0.1 - 0.1  # together they opened the gap (0.1 m offset)
-    np.testing.assert_allclose(xa[:3], [6, 0.05, -3], atol=0.2)
-    np.testing.assert_allclose(xb[:3], [-6, -0.05, -3], atol=0.2)
+    # Together they open the gap, less the 0.1 m the references are already apart
+    # (measured: 0.087 m short of full).
+    assert dev_a + dev_b >= full - 0.1
+    np.testing.assert_allclose(xa[:3], [6, 0.05, -3], atol=HEAD_ON_SETTLE_M)
+    np.testing.assert_allclose(xb[:3], [-6, -0.05, -3], atol=HEAD_ON_SETTLE_M)

@@ -36,7 +36,9 @@ def test_a_detour_costs_more_energy_than_the_straight_path():
     for name, path in (("straight", straight), ("detour", detour)):
         traj = time_parametrize(path, 2.0, 2.0)
         f = fly_energy(traj, settle_s=0.5)
-        assert f.max_tracking_error_m < 0.3
+        # The PX4-like cascade lags the reference at its 2 m/s, 2 m/s² corners: measured
+        # 0.038 m (straight) and 0.056 m (detour), deterministic, 2026-12-18; bar ~3x that.
+        assert f.max_tracking_error_m < 0.17
         e[name] = f
     assert e["detour"].duration_s > e["straight"].duration_s
     assert e["detour"].energy_j > e["straight"].energy_j

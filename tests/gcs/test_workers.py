@@ -229,7 +229,10 @@ def test_two_workers_keep_a_head_on_pair_separated_in_closed_loop():
             traj = trajs[v] if trajs[v].t_start_s == t else refs[v]
             x[v] = model.rollout(x[v], traj.acc_ned_m_s2[:1])[1]
         worst = min(worst, float(SPEC.ratio(x[1][:3], x[2][:3])))
-    assert worst >= 1.0
+    assert worst >= 1.0  # the spec's bar (measured 1.12)
+    # 1 s after the references stop (13 s vs 12 s) on a 10 Hz double integrator, each is still
+    # settling onto its end point from the swerve: measured 0.173 m (deterministic, 3 runs,
+    # 2026-12-18); the 0.3 m bar is under 2x that, so it stays.
     np.testing.assert_allclose(x[1][:3], [6, 0.05, -3], atol=0.3)
     np.testing.assert_allclose(x[2][:3], [-6, -0.05, -3], atol=0.3)
     assert all(w.stats.fallbacks == 0 for w, _ in workers)
