@@ -18,6 +18,7 @@ import pytest
 
 from tests.gcs.test_fly_cli import (
     MISSION_WALL_S,
+    SLOT_TOL_M,
     STARTUP_WALL_S,
     check_hello4_flown,
     fly_with_tlog,
@@ -26,8 +27,6 @@ from tests.gcs.test_fly_cli import (
 )
 
 pytestmark = pytest.mark.integration
-
-SLOT_TOL_M = 0.3
 
 
 def test_hello4_planned_mission_through_workers_end_to_end(tmp_path, instances):
@@ -62,4 +61,4 @@ def test_hello4_planned_mission_through_workers_end_to_end(tmp_path, instances):
     check_hello4_flown(path, tlog, SLOT_TOL_M)
     errors = {p["name"]: p["max_error_m"] for p in summary["phases"] if p["max_error_m"]}
     assert errors.keys() == {"arch", "beyond"}
-    assert max(errors.values()) < SLOT_TOL_M
+    assert max(errors.values()) < SLOT_TOL_M  # the project's slot bar (test_fly_cli)

@@ -34,6 +34,25 @@ STDERR_POLL_S = 0.2  # StderrLines reads the child's stderr at least this often
 # fleet's ready timeout, 30 s (12.8 s in that run at load average 7).
 MISSION_WALL_S = 40.0
 STARTUP_WALL_S = 30.0
+# Position bars on flown tracks (measured: 3 runs of each test here, 2026-12-18, plus 3 each
+# of test_demo_hello4 and the straight-planner hello4 through check_hello4_flown; figures
+# printed from the tests' own variables).
+# The project's slot bar, 0.3 m (../shared/tools/tlog_mission.py SLOT_TOL_M): reached means
+# closer than this. Measured: slots ≤ 0.023 m, "beyond" waypoints ≤ 0.102 m.
+SLOT_TOL_M = 0.3
+# Landed "below" the "beyond" waypoints: the waypoint hold lets each settle above its point,
+# then PX4-like Land descends in place. Measured ≤ 0.051 m (test_demo_hello4 on a loaded
+# machine; ≤ 0.016 m here); bar ~3x that.
+LANDED_BELOW_M = 0.15
+# On the ground at the end: measured z exactly 0.0 (the sim's ground). The bar only tells the
+# ground from flight (every hover here is ≥ 2 m up), room for a real autopilot's few cm.
+ON_GROUND_Z_M = -0.15
+# A position before anything moved (the tlog's first sample: the spawn point, or 0 in an own
+# frame) crosses the wire as float32: measured 0.0 m; bar far above float32 rounding.
+AT_REST_TOL_M = 1e-3
+# Landing on listed spots: Operator._transit ends the leg above the spot once within 0.3 m of
+# it, then Land descends there. Measured 0.193-0.202 m (under 2x the bar, kept).
+TRANSIT_ARRIVED_M = 0.3
 
 
 def scenario_copy(tmp_path: Path, first_instance: int, **replace: str) -> Path:
@@ -78,8 +97,8 @@ def check_hello4_flown(path: Path, tlog: Path, slot_tol_m: float):
         track = tracks[sysid]
         assert np.min(np.linalg.norm(track - slots[k], axis=1)) < slot_tol_m
         assert np.min(np.linalg.norm(track - waypoints[k], axis=1)) < slot_tol_m
-        assert track[-1][2] > -0.15  # on the ground at the end
-        np.testing.assert_allclose(track[-1][:2], waypoints[k][:2], atol=0.4)  # "below"
+        assert track[-1][2] > ON_GROUND_Z_M  # on the ground at the end
+        np.testing.assert_allclose(track[-1][:2], waypoints[k][:2], atol=LANDED_BELOW_M)
         assert armed[sysid] is False
     return sc, tracks
 
@@ -117,9 +136,10 @@ def test_fly_hello4_end_to_end_in_real_time(tmp_path, instances):
     assert wall < MISSION_WALL_S + STARTUP_WALL_S
     assert pid_gone(summary["sim_pid"])
 
-    sc, tracks = check_hello4_flown(path, tlog, slot_tol_m=0.3)
+    sc, tracks = check_hello4_flown(path, tlog, slot_tol_m=SLOT_TOL_M)
     for k, sysid in enumerate(sc.fleet.sysids):
-        np.testing.assert_allclose(tracks[sysid][0], sc.fleet.spawn_ned_m[k], atol=0.1)
+        np.testing.assert_allclose(tracks[sysid][0], sc.fleet.spawn_ned_m[k],
+                                   atol=AT_REST_TOL_M)
 
 
 class StderrLines:
@@ -199,14 +219,15 @@ def test_first_ctrl_c_holds_the_fleet_second_lands_it_on_separate_spots(tmp_path
     sc = load_scenario(path)
     tracks, armed = read_tlog(tlog)
     for k, s in enumerate(sc.fleet.sysids):  # own frames: they start at 0; fleet = own + spawn
-        np.testing.assert_allclose(tracks[s][0], 0.0, atol=0.1)
+        np.testing.assert_allclose(tracks[s][0], 0.0, atol=AT_REST_TOL_M)
         tracks[s] = tracks[s] + sc.fleet.spawn_ned_m[k]
     slots = sc.formation("arch").slots_ned_m
     final = np.array([tracks[s][-1] for s in sc.fleet.sysids])
-    assert np.all(final[:, 2] > -0.15)  # all on the ground
+    assert np.all(final[:, 2] > ON_GROUND_Z_M)  # all on the ground
     assert sc.separation.pairwise_min_ratio(final)[0] >= 1.0  # on separate spots
     for k, s in enumerate(sc.fleet.sysids):
-        assert np.min(np.linalg.norm(tracks[s] - slots[k], axis=1)) > 0.3
+        # Never reached its arch slot (the slot bar); measured ≥ 2.77 m away.
+        assert np.min(np.linalg.norm(tracks[s] - slots[k], axis=1)) > SLOT_TOL_M
         assert armed[s] is False
 
 
@@ -276,10 +297,10 @@ def test_no_sim_refuses_bad_failsafes_then_flies_and_never_stops_vehicles_it_did
         tracks, armed = read_tlog(tlog)
         for k, sysid in enumerate(sc.fleet.sysids):
             assert tracks[sysid][:, 2].min() < -1.7
-            assert tracks[sysid][-1][2] > -0.15
+            assert tracks[sysid][-1][2] > ON_GROUND_Z_M
             np.testing.assert_allclose(tracks[sysid][-1][:2],
                                        sc.fleet.spawn_ned_m[k][:2] + np.array([0.0, 1.0]),
-                                       atol=0.3)
+                                       atol=TRANSIT_ARRIVED_M)
             assert armed[sysid] is False
         assert summary["min_separation_ratio"] >= 1.0, summary
     finally:

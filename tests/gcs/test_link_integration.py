@@ -114,8 +114,12 @@ def test_per_vehicle_links_fly_concurrently_and_tlog_shows_every_vehicle(tmp_pat
         track = np.array(positions[sysid])
         assert len(track) > 20, sysid  # 30 Hz when the machine is idle; far fewer under load
         assert track[:, 2].min() < -2.8  # the offboard leg at 3 m is in the log
-        assert np.abs(track[:, :2] - np.add(home[:2], [1.0, 0.5])).sum(axis=1).min() < 0.3
-        np.testing.assert_allclose(track[0, :2], home[:2], atol=0.05)
+        # The leg's target in the tlog: the wait above ended within 0.15 m of it; measured
+        # ≤ 0.017 m (|dN| + |dE|, 3 runs, 2026-12-18); bar ~3x that.
+        assert np.abs(track[:, :2] - np.add(home[:2], [1.0, 0.5])).sum(axis=1).min() < 0.05
+        # The first sample is the spawn point before anything moved (float32 on the wire):
+        # measured 0.0 m.
+        np.testing.assert_allclose(track[0, :2], home[:2], atol=1e-3)
     assert setpoints > 50
 
 

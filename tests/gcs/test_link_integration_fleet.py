@@ -37,6 +37,20 @@ pytestmark = pytest.mark.integration
 ORIGIN = GeodeticPosition(47.397742, 8.545594, 488.0)  # sim-vehicle's default --origin
 SEP = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
 FENCE = Bounds([-20, -20, -10], [20, 20, 0.5])
+# Measured sizes: 3 runs, 2026-12-18, 8 vehicles each (printed from the test's variables).
+# FROM_HOME positions come from HOME_POSITION's latitude/longitude in 1e-7 degree steps,
+# 0.0111 m of latitude; measured 0.0113 m from the spawn point (one step); bar 3 steps.
+HOME_FRAME_TOL_M = 3 * 0.0111
+# Positions that are exactly 0 or a spawn point before anything moved (own frames, the tlog's
+# first sample) cross the wire as float32: measured 0.0 m; bar far above float32 rounding.
+AT_REST_TOL_M = 1e-3
+# The slot bar of the project (0.3 m, ../shared/tools/tlog_mission.py SLOT_TOL_M), used as
+# "arrived"; the same figure as Operator._transit's "above its landing spot".
+ARRIVED_M = 0.3
+# Landing: the leg ends within ARRIVED_M of the goal and Operator.land_all plans a spot at the
+# current position (no transit within TRANSIT_TOL_M = 0.1 m), then PX4-like Land descends
+# there: up to 0.4 m by construction; measured 0.230 m (under 2x, kept).
+LANDED_NEAR_GOAL_M = ARRIVED_M + 0.1
 
 
 def grid(first_n: float, count: int = 4) -> np.ndarray:
@@ -91,9 +105,9 @@ def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tm
             for s in ids:
                 await link.vehicle(s).wait_for(lambda t: t.has_position, 5, "offset")
                 np.testing.assert_allclose(link.telemetry.snapshot(s).pos_ned_m, spawn[s],
-                                           atol=0.1)
+                                           atol=HOME_FRAME_TOL_M)
             np.testing.assert_allclose(link.telemetry.snapshot(shared_ids[3]).pos_own_ned_m,
-                                       [0, 0, 0], atol=0.1)
+                                       [0, 0, 0], atol=AT_REST_TOL_M)
 
             fleet = link.fleet(ids)
             (await fleet.arm()).raise_first()
@@ -106,8 +120,9 @@ def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tm
             for s, ref in planner.plan(clock.now_s(), starts, goals).items():
                 link.vehicle(s).set_reference(ref)
             (await fleet.start_offboard()).raise_first()
-            (await fleet.wait_for(lambda t: np.linalg.norm(t.pos_ned_m - goals[t.sysid]) < 0.3,
-                                  25, "at goal")).raise_first()
+            (await fleet.wait_for(
+                lambda t: np.linalg.norm(t.pos_ned_m - goals[t.sysid]) < ARRIVED_M, 25,
+                "at goal")).raise_first()
             assert {link.telemetry.snapshot(s).mode for s in ids} == {"OFFBOARD"}
 
             operator = Operator(link, ids, SEP)
@@ -119,7 +134,8 @@ def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tm
                 snap = link.telemetry.snapshot(s)
                 assert not snap.armed
                 assert snap.pos_ned_m[2] > -0.15
-                np.testing.assert_allclose(snap.pos_ned_m[:2], goals[s][:2], atol=0.4)
+                np.testing.assert_allclose(snap.pos_ned_m[:2], goals[s][:2],
+                                           atol=LANDED_NEAR_GOAL_M)
             assert link.stream.stats.refused == 0
 
             # The per-vehicle fleet's vehicle process is killed (SIGKILL: no goodbye); its
@@ -174,4 +190,4 @@ def test_eight_vehicles_shared_and_per_vehicle_ports_fly_land_lose_and_return(tm
         assert len(track) > 100, s
         assert track[:, 2].min() < -2.7  # the flight at 3 m is in the log
         own_home = np.zeros(2) if s in shared_ids else spawn[s][:2]
-        np.testing.assert_allclose(track[0, :2], own_home, atol=0.1)
+        np.testing.assert_allclose(track[0, :2], own_home, atol=AT_REST_TOL_M)

@@ -30,7 +30,7 @@ from gcs.link.mavlink_env import mavlink, mavutil
 from gcs.runtime import operator as operator_mod
 from gcs.runtime.operator import LandingError, plan_landing_spots
 from gcs.runtime.waypoints import MissionError, WaypointMission
-from tests.gcs.test_fly_cli import check_hello4_flown, pid_gone, scenario_copy
+from tests.gcs.test_fly_cli import SLOT_TOL_M, check_hello4_flown, pid_gone, scenario_copy
 
 ROOT = Path(__file__).resolve().parents[2]
 GCS = str(Path(sys.executable).with_name("gcs"))
@@ -314,7 +314,7 @@ def test_fly_hello4_straight_end_to_end(tmp_path, instances):
     assert [p["kind"] for p in summary["phases"]] == ["takeoff", "formation", "waypoints", "land"]
     assert summary["setpoints_refused"] == 0
     assert pid_gone(summary["sim_pid"])
-    sc, _ = check_hello4_flown(path, tlog, slot_tol_m=0.3)  # slots, waypoints, landed, disarmed
+    sc, _ = check_hello4_flown(path, tlog, SLOT_TOL_M)  # slots, waypoints, landed, disarmed
     tracks = read_tlog_timed(tlog)
     sep = sc.separation
     flown = flown_min_ratio(tracks, sep.horizontal_m, sep.vertical_m)
