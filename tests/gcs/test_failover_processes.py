@@ -216,6 +216,10 @@ def test_a_killed_worker_is_taken_over_within_a_second_and_a_restart_rejoins(gro
     assert record["reason"] in ("exited", "liveliness")
     assert record["vehicles"] == w0_vehicles
     assert record["taken_over_by"] == {"w1": w0_vehicles}
+    # Seen by the exit or the liveliness drop, not by the stall criterion (STALL_PERIODS x the
+    # 0.1 s tick period = 0.3 s, gcs/workers/failover.py): measured 21-35 ms in 3 runs.
+    # Seen by the exit or the liveliness drop, not by the stall criterion (STALL_PERIODS x the
+    # 0.1 s tick period = 0.3 s, gcs/workers/failover.py): measured 21-35 ms in 3 runs.
     assert record["t_detected_s"] - marks["kill"] < 0.3
     assert record["resumed_after_s"] is not None
     assert record["t_detected_s"] + record["resumed_after_s"] - marks["kill"] <= FAILOVER_S

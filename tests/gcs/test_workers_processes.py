@@ -78,6 +78,8 @@ def assert_tracks(traj: Trajectory, sysid: int, t_state: float, tau_s: float) ->
     np.testing.assert_allclose(traj.pos_ned_m[0], start, atol=1e-9)
     tau_end = tau_s + traj.t_end_s - t_state
     end = traj.pos_ned_m[-1] - _reference(sysid).sample(tau_end).pos_ned_m
+    # Back on it: at least half of the 0.3 m BESIDE offset closed by the horizon's end
+    # (measured ≤ 0.041 m left, 28 plans in 3 runs, 2026-12-18).
     assert np.linalg.norm(end) < 0.15
 
 
