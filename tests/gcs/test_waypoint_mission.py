@@ -30,7 +30,7 @@ from gcs.link.mavlink_env import mavlink, mavutil
 from gcs.runtime import operator as operator_mod
 from gcs.runtime.operator import LandingError, plan_landing_spots
 from gcs.runtime.waypoints import MissionError, WaypointMission
-from tests.gcs.test_fly_cli import check_hello4_flown, pid_gone, scenario_copy
+from tests.gcs.test_fly_cli import SLOT_TOL_M, check_hello4_flown, pid_gone, scenario_copy
 
 ROOT = Path(__file__).resolve().parents[2]
 GCS = str(Path(sys.executable).with_name("gcs"))
@@ -302,8 +302,8 @@ def flown_min_ratio(tracks: dict[int, np.ndarray], h_m: float, v_m: float,
 
 
 @pytest.mark.integration
-def test_fly_hello4_straight_end_to_end(tmp_path):
-    path = scenario_copy(tmp_path, 108)
+def test_fly_hello4_straight_end_to_end(tmp_path, instances):
+    path = scenario_copy(tmp_path, instances.take(4))
     tlog = tmp_path / "straight.tlog"
     done = subprocess.run([GCS, "fly", str(path), "--planner", "straight", "--tlog", str(tlog)],
                           capture_output=True, text=True, timeout=120, cwd=tmp_path)
@@ -314,7 +314,7 @@ def test_fly_hello4_straight_end_to_end(tmp_path):
     assert [p["kind"] for p in summary["phases"]] == ["takeoff", "formation", "waypoints", "land"]
     assert summary["setpoints_refused"] == 0
     assert pid_gone(summary["sim_pid"])
-    sc, _ = check_hello4_flown(path, tlog, slot_tol_m=0.3)  # slots, waypoints, landed, disarmed
+    sc, _ = check_hello4_flown(path, tlog, SLOT_TOL_M)  # slots, waypoints, landed, disarmed
     tracks = read_tlog_timed(tlog)
     sep = sc.separation
     flown = flown_min_ratio(tracks, sep.horizontal_m, sep.vertical_m)
