@@ -68,10 +68,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="run a scripted fault schedule during the flight (kill/stop a worker, "
                         "silence/kill a vehicle, drop/delay its packets, stall the ground "
                         "station; see gcs/mission/faults.py and docs/safety.md)")
-    p.add_argument("--safety", action="store_true",
-                   help="run the safety supervisor (the barrier filter on every setpoint, "
-                        "docs/safety.md; experimental: off by default until it flies tud27 "
-                        "without constant hold-alls, docs/runtime-safety.md)")
+    p.add_argument("--safety", action=argparse.BooleanOptionalAction, default=True,
+                   help="the safety supervisor: a barrier filter on every streamed setpoint, "
+                        "hold-all on stale telemetry (docs/safety.md, docs/runtime-safety.md; "
+                        "default on, --no-safety turns it off)")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
 
 

@@ -49,8 +49,7 @@ class FlightOptions:
     planner: str | None = None
     workers: int = 2
     faults: tuple[Fault, ...] = ()  # gcs fly --faults FILE (gcs.mission.faults)
-    safety: bool = False  # the safety supervisor on the setpoints (--safety; off by default:
-    # on tud27 it escalated to hold-all every few tenths of a second, docs/runtime-safety.md)
+    safety: bool = True  # the safety supervisor on the setpoints (--no-safety turns it off)
 
 
 def check_options(scenario: Scenario, options: FlightOptions) -> None:
