@@ -60,6 +60,7 @@ JOIN_GRACE_S = 3.0  # shared seconds a watched worker has to report its first ti
 FRESH_PERIODS = 2.5  # reports at most this many tick periods apart: a worker on time
 READMIT_S = 1.0  # shared seconds of steady ticks before a (re)joining worker gets vehicles
 MAX_RESTARTS = 3
+LATE_SLACK_S = 2 * CHECK_PERIOD_S  # past stall_s: the failover's checks had their chance
 
 
 class Reason(StrEnum):
@@ -244,6 +245,20 @@ class WorkerSupervisor:
         for w in failed:  # a hung process (stalled, or its token lapsed) may come back
             if self.restart and w.process is not None and w.process.proc.poll() is not None:
                 self._restart(w.name)
+
+    def late_workers(self) -> list[str]:
+        """Workers that own vehicles and, having reported, have not for longer than the
+        failover could fix (stall_s + :data:`LATE_SLACK_S`): their vehicles' local plans are
+        stale and no failover moved them — every worker late on a starved machine, or none
+        left to take them. The governor pauses on them (gcs.workers.governor). A pool that
+        never ticked (its start failed) is not late: the fleet flies the verified plan, and
+        the report says why (``worker_error``)."""
+        now = self.clock.now_s()
+        owners = set(self.assignment.owners.values())
+        with self._lock:
+            return sorted(w.name for w in self._watch.values()
+                          if w.name in owners and w.last_tick_s is not None
+                          and now - w.last_tick_s > self.stall_s + LATE_SLACK_S)
 
     def _member(self, w: WorkerWatch) -> bool:
         """Watched for failure: started by the pool, or following the assignment."""

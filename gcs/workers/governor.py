@@ -8,10 +8,16 @@ slow process makes the mission slower, not unsafe.
 
 Rule (:class:`GovernorLogic`, pure; shared-clock seconds, metres):
 
-* **pause** when any active vehicle's lag exceeds ``pause_lag_m`` or the safety supervisor
-  cannot predict (``safety_active``: the mission layer passes its hold-all state);
-* **resume** once every lag has been below ``resume_lag_m`` and the supervisor idle for
-  ``resume_hold_s`` in a row (hysteresis: no pause/resume chatter).
+* **pause** when any active vehicle's lag exceeds ``pause_lag_m``, or the safety supervisor
+  cannot predict (``safety_active``: the mission layer passes its hold-all state), or worker
+  ticks run late (``workers_late``: a worker that owns vehicles has not reported for longer
+  than the failover could fix — every worker late on a starved machine, or none left to take
+  them over; :meth:`gcs.workers.failover.WorkerSupervisor.late_workers`);
+* **resume** once every lag has been below ``resume_lag_m``, the supervisor idle and every
+  worker on time for ``resume_hold_s`` in a row (hysteresis: no pause/resume chatter).
+
+While paused the plan-time rate is 0 (the restart ramps up from rest even when the stop ramp
+had not ended): the summary's ``slowest_rate`` is 0.0 after any pause, else 1.0.
 
 To pause, plan time ramps down to rest for the whole fleet at once (:mod:`gcs.workers.timewarp`:
 every vehicle decelerates along its plan, so at each instant the fleet stands in the plan's
@@ -60,21 +66,24 @@ class Action(Enum):
 
 @dataclass
 class GovernorLogic:
-    """Pause/resume decisions from (time, worst lag, supervisor active); no I/O."""
+    """Pause/resume decisions from (time, worst lag, supervisor active, workers late); no
+    I/O."""
 
     params: GovernorParams = field(default_factory=GovernorParams)
     paused: bool = False
     _clear_since_s: float | None = None
 
-    def update(self, t_s: float, worst_lag_m: float, safety_active: bool) -> Action:
+    def update(self, t_s: float, worst_lag_m: float, safety_active: bool,
+               workers_late: bool = False) -> Action:
         p = self.params
         lag = worst_lag_m if math.isfinite(worst_lag_m) else 0.0
+        held = safety_active or workers_late
         if not self.paused:
-            if lag > p.pause_lag_m or safety_active:
+            if lag > p.pause_lag_m or held:
                 self.paused, self._clear_since_s = True, None
                 return Action.PAUSE
             return Action.NONE
-        if lag < p.resume_lag_m and not safety_active:
+        if lag < p.resume_lag_m and not held:
             if self._clear_since_s is None:
                 self._clear_since_s = t_s
             if t_s - self._clear_since_s >= p.resume_hold_s:
@@ -96,14 +105,17 @@ class Governor:
     """Runs :class:`GovernorLogic` on the link's loop for a planned mission.
 
     ``lags(t_s)`` gives each active vehicle's tracking lag [m]; ``safety_active()`` the
-    supervisor's state; ``freeze(t_s)`` / ``resume(t_s) -> shift_s`` act on the mission (plan
-    time ramps down to rest for the whole fleet / ramps up again, the mission clock shifted by
-    the returned seconds)."""
+    supervisor's state; ``late_workers()`` the names of the workers running late (none by
+    default); ``freeze(t_s)`` / ``resume(t_s) -> shift_s`` act on the mission (plan time ramps
+    down to rest for the whole fleet / ramps up again, the mission clock shifted by the
+    returned seconds)."""
 
     def __init__(self, clock, lags: Callable[[float], dict[int, float]],
                  safety_active: Callable[[], bool], freeze: Callable[[float], None],
-                 resume: Callable[[float], float], params: GovernorParams | None = None) -> None:
+                 resume: Callable[[float], float], params: GovernorParams | None = None,
+                 late_workers: Callable[[], list[str]] = list) -> None:
         self.clock, self.lags, self.safety_active = clock, lags, safety_active
+        self.late_workers = late_workers
         self.freeze, self.resume = freeze, resume
         self.logic = GovernorLogic(params or GovernorParams())
         self.pauses: list[Pause] = []
@@ -119,11 +131,16 @@ class Governor:
         worst = max(lags.values(), default=0.0)
         self.max_lag_m = max(self.max_lag_m, worst)
         active = self.safety_active()
-        action = self.logic.update(t_s, worst, active)
+        late = self.late_workers()
+        action = self.logic.update(t_s, worst, active, bool(late))
         if action is Action.PAUSE:
             who = max(lags, key=lags.get) if lags else None
-            reason = ("safety supervisor holding all" if active and worst <= self.logic.params
-                      .pause_lag_m else f"vehicle {who} lags {worst:.2f} m")
+            if worst > self.logic.params.pause_lag_m:
+                reason = f"vehicle {who} lags {worst:.2f} m"
+            elif active:
+                reason = "safety supervisor holding all"
+            else:
+                reason = f"workers {', '.join(late)} late"
             self.pauses.append(Pause(t_s, reason))
             log.warning("governor: mission clock paused at t=%.1f s (%s)", t_s, reason)
             self.freeze(t_s)
@@ -153,6 +170,7 @@ class Governor:
         done = [p.duration_s for p in self.pauses if math.isfinite(p.duration_s)]
         return {"pauses": len(self.pauses), "time_paused_s": round(float(np.sum(done)), 2),
                 "max_lag_m": round(self.max_lag_m, 3), "paused_at_end": self.paused,
+                "slowest_rate": 0.0 if self.pauses else 1.0,
                 "log": [{"t_s": round(p.t_s, 2), "reason": p.reason,
                          "duration_s": None if math.isnan(p.duration_s)
                          else round(p.duration_s, 2)} for p in self.pauses]}

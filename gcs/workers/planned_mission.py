@@ -317,8 +317,9 @@ class PlannedMission:
             obstacles.offset_s, obstacles.hold_at_s = self.offset_s, None
             return shift
 
+        supervisor = self._supervisor
         return Governor(link.clock, lags, self.safety_active, freeze, resume,
-                        self.governor_params)
+                        self.governor_params, late_workers=supervisor.late_workers)
 
     def _lost_obstacles(self, t_s: float) -> list[ObstacleState]:
         """The lost vehicles as the solids the workers keep clear of (growing with drift)."""

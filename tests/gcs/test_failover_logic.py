@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from gcs.bus import Assignment, MemoryBus, MemoryNetwork, WorkerTick
 from gcs.model.trajectory import Trajectory
 from gcs.workers.assignment import AssignmentFollower, rebalance
-from gcs.workers.failover import READMIT_S, WorkerSupervisor
+from gcs.workers.failover import LATE_SLACK_S, READMIT_S, WorkerSupervisor
 from gcs.workers.processes import WorkerPool
 
 NAMES = ["a", "b", "c", "d", "e"]
@@ -184,6 +184,25 @@ def test_a_stall_moves_vehicles_only_to_a_worker_ticking_on_time():
     assert g.sup.assignment.epoch == 1
     g.run(0.4, ("w0",))
     assert g.sup.assignment.owners == {1: "w0", 2: "w0", 3: "w0", 4: "w0"}
+
+
+def test_late_workers_are_the_owners_silent_past_what_the_failover_could_fix():
+    """The governor's input: a worker owning vehicles, silent past stall_s + LATE_SLACK_S.
+    One silent beside one on time: failed over, never late. Both silent: both late."""
+    g = Ground()
+    g.run(1.5, ("w0", "w1"))
+    assert g.sup.late_workers() == []
+    g.run(1.0, ("w0",))  # w1 silent: its vehicles move to w0 at 0.35 s
+    assert g.sup.late_workers() == []
+    assert g.sup.assignment.vehicles_of("w1") == ()
+    g = Ground()
+    g.run(1.5, ("w0", "w1"))
+    g.run(0.3 + LATE_SLACK_S - 0.1, ())  # (their last reports ≤ 0.05 s before this)
+    assert g.sup.late_workers() == []  # not yet past the slack
+    g.run(0.15, ())
+    assert g.sup.late_workers() == ["w0", "w1"]  # nobody could take them: both late
+    g.run(0.1, ("w0", "w1"))
+    assert g.sup.late_workers() == []
 
 
 def test_a_lost_token_is_a_failover_at_once_and_a_recovered_worker_gets_vehicles_back():

@@ -20,18 +20,19 @@ P = GovernorParams(pause_lag_m=1.0, resume_lag_m=0.4, resume_hold_s=1.0, period_
 
 
 def oracle(samples):
-    """The documented rule, step by step: pause when lag > 1.0 or safety; resume when lag < 0.4
-    and no safety for >= 1.0 s in a row (measured from the first clear sample)."""
+    """The documented rule, step by step: pause when lag > 1.0, safety, or workers late;
+    resume when lag < 0.4, no safety and no late worker for >= 1.0 s in a row (measured from
+    the first clear sample)."""
     paused, clear_since, out = False, None, []
-    for t, lag, safe in samples:
+    for t, lag, safe, late in samples:
         if not paused:
-            if lag > 1.0 or safe:
+            if lag > 1.0 or safe or late:
                 paused, clear_since = True, None
                 out.append("pause")
             else:
                 out.append("none")
             continue
-        if lag < 0.4 and not safe:
+        if lag < 0.4 and not safe and not late:
             clear_since = t if clear_since is None else clear_since
             if t - clear_since >= 1.0:
                 paused, clear_since = False, None
@@ -43,12 +44,13 @@ def oracle(samples):
     return out
 
 
-@given(st.lists(st.tuples(st.floats(0.0, 2.0), st.booleans()), min_size=1, max_size=200))
+@given(st.lists(st.tuples(st.floats(0.0, 2.0), st.booleans(), st.booleans()), min_size=1,
+                max_size=200))
 @settings(max_examples=200, deadline=None)
 def test_pause_and_resume_follow_the_rule(steps):
-    samples = [(0.1 * k, lag, safe) for k, (lag, safe) in enumerate(steps)]
+    samples = [(0.1 * k, lag, safe, late) for k, (lag, safe, late) in enumerate(steps)]
     logic = GovernorLogic(P)
-    got = [logic.update(t, lag, safe).value for t, lag, safe in samples]
+    got = [logic.update(t, lag, safe, late).value for t, lag, safe, late in samples]
     assert got == oracle(samples)
     # never two pauses without a resume between them, and a resume only after a pause
     seq = [a for a in got if a != "none"]
@@ -166,3 +168,32 @@ def test_governor_pauses_and_resumes_the_mission_through_its_callbacks():
     assert s["time_paused_s"] == pytest.approx(2.5)
     assert not s["paused_at_end"]
     assert math.isfinite(gov.pauses[0].duration_s)
+
+
+def test_late_workers_pause_the_mission_until_they_are_on_time_again():
+    class Clock:
+        speedup = 1.0
+
+        def wall_seconds(self, dt):
+            return dt
+
+    late: list[str] = []
+    actions = []
+    gov = Governor(Clock(), lambda t: {7: 0.1}, lambda: False,
+                   lambda t: actions.append(("freeze", t)),
+                   lambda t: actions.append(("resume", round(t, 6))) or 1.0, P,
+                   late_workers=lambda: list(late))
+    gov.step(0.0)
+    late[:] = ["w0", "w1"]
+    gov.step(0.1)
+    for k in range(2, 20):  # still late: no resume however small the lag
+        gov.step(0.1 * k)
+    late.clear()
+    for k in range(20, 40):
+        gov.step(0.1 * k)
+    assert actions == [("freeze", 0.1), ("resume", pytest.approx(3.0))]
+    s = gov.summary()
+    assert s["log"][0]["reason"] == "workers w0, w1 late"
+    assert s["slowest_rate"] == 0.0
+    assert Governor(Clock(), lambda t: {}, lambda: False, print, print, P).summary()[
+        "slowest_rate"] == 1.0
