@@ -52,7 +52,8 @@ HEARTBEAT_PERIOD_S = 1.0
 LATE_TICK_S = 0.5
 TOUCHDOWN_SLACK_S = 1.0
 FLEET_EXIT_S = 5.0
-GCS_GONE_S = 2.0  # the killed ground station's processes exit (PR_SET_PDEATHSIG; ~0.1 s seen)
+GCS_GONE_S = 5.0  # the killed ground station is reaped (SIGKILL within 1 ms by
+# PR_SET_PDEATHSIG; its threads' exit and the reaping took up to ~1.5 s)
 # PX4 custom_mode = main << 16 | sub << 24 (px4_custom_mode.h)
 OFFBOARD = 6 << 16
 HOLD = (4 << 16) | (3 << 24)
@@ -158,17 +159,21 @@ def test_killed_ground_station_vehicles_hold_then_land_and_disarm_without_contac
         stderr.wait_for(r"phase 1: formation", 40)
         time.sleep(1.0)  # mid-leg towards the arch, in Offboard
         others = [p for p in _descendants(proc.pid) if p != sim_pid and p not in vehicle_pids]
+        station = [int(c) for c in  # the launcher's child: the ground station that binds
+                   Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+                   if int(c) != sim_pid]
         proc.kill()  # no chance to clean up
         t_kill = time.monotonic()
         proc.wait(10)
         # `gcs fly` is a launcher; the ground station is its child in a session of its own,
         # killed by the kernel when the launcher dies (gcs/runtime/session.py). Its ports are
-        # free once it and its workers have exited.
+        # free once it has exited and been reaped (its workers hold none).
         gone_by = time.monotonic() + GCS_GONE_S
-        while not all(pid_gone(p) for p in others):
+        while not all(pid_gone(p) for p in station):
             assert time.monotonic() < gone_by, "the ground station outlived its launcher"
             time.sleep(0.02)
         listener = Listener(ports)
+        t_listen = time.monotonic()
         deadline = t_kill + COM_OF_LOSS_T_S + COM_DL_LOSS_T_S + 30.0
         while not all(listener.disarmed_at(s) for s in sysids):
             assert time.monotonic() < deadline, f"not all disarmed: {listener.heartbeats}"
@@ -200,8 +205,14 @@ def test_killed_ground_station_vehicles_hold_then_land_and_disarm_without_contac
         t_disarm = listener.disarmed_at(s)
         assert t_hold is not None, beats
         assert t_land is not None, beats
-        # Offboard loss: Hold after COM_OF_LOSS_T (seen at the next HEARTBEAT).
-        assert t_hold - t_kill <= COM_OF_LOSS_T_S + HEARTBEAT_PERIOD_S + LATE_TICK_S
+        # Offboard loss: Hold after COM_OF_LOSS_T, seen at the next HEARTBEAT the listener can
+        # hear: it binds the ground station's ports only once the killed process has let
+        # them go (its exit took up to ~1.5 s: zenoh's threads), and heartbeats sent before
+        # that are lost to it.
+        assert t_hold - max(t_kill + COM_OF_LOSS_T_S, t_listen) <= (HEARTBEAT_PERIOD_S
+                                                                     + LATE_TICK_S)
+        before = [m for t, m, _ in beats if t < t_kill + COM_OF_LOSS_T_S - LATE_TICK_S]
+        assert HOLD not in before, beats  # and not before COM_OF_LOSS_T
         # Link loss: Land after COM_DL_LOSS_T of no GCS heartbeat (the last one came at most
         # a heartbeat period before the kill), not earlier; Hold until then.
         assert t_land - t_kill >= COM_DL_LOSS_T_S - HEARTBEAT_PERIOD_S
