@@ -5,7 +5,7 @@ with motor lag + ground contact) and ``control_step`` (the whole PID cascade + a
 K = 1 (the single-vehicle numpy path, the peer) and batched K = 10, 100, 200 vehicles in flight.
 Reports medians and p99 per call and per vehicle, the batching speed-up against K single banks
 (ratio to the peer measured in the same run), and how many vehicles fit in real time at the
-sim's default rates (250 Hz physics + 250 Hz control; --physics-hz, --control-hz) on one core,
+sim's default rates (500 Hz physics + 250 Hz control; --physics-hz, --control-hz) on one core,
 derived from the measured per-step costs:
 load(K) = physics_hz * t_physics(K) + control_hz * t_control(K) seconds of CPU per simulated
 second; K fits when load(K) <= 1. JSON on stdout.
