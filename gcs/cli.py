@@ -64,8 +64,13 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     return parser
 
 
+def _words(argv: list[str]) -> list[str]:
+    """The command line's words that are not options (the command comes first)."""
+    return [a for a in argv if not a.startswith("-")]
+
+
 def _chosen_module(argv: list[str]):
-    words = [a for a in argv if not a.startswith("-")]
+    words = _words(argv)
     if not words:
         return None
     if words[0] == "bench" and len(words) > 1 and words[1] in BENCHES:
@@ -80,8 +85,7 @@ def _chosen_module(argv: list[str]):
 def main(argv: list[str] | None = None) -> int:
     from_shell = argv is None
     argv = sys.argv[1:] if argv is None else argv
-    words = [a for a in argv if not a.startswith("-")]
-    if from_shell and words[:1] == ["fly"] and not {"-h", "--help"} & set(argv):
+    if from_shell and _words(argv)[:1] == ["fly"] and not {"-h", "--help"} & set(argv):
         # Before any heavy import: the launcher only waits (gcs/runtime/session.py: why).
         from gcs.runtime.session import run_in_own_session
 
