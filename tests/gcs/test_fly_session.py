@@ -44,6 +44,16 @@ def _child_of(pid: int) -> int:
     raise AssertionError(f"gcs fly (pid {pid}) started no child within {WAIT_S} s")
 
 
+def _autogroup(pid: int) -> str:
+    """The autogroup name /proc gives for ``pid`` ("/autogroup-17"), or "" where the kernel
+    has none or reports nothing."""
+    try:
+        words = Path(f"/proc/{pid}/autogroup").read_text().split()
+    except OSError:
+        return ""
+    return words[0] if words else ""
+
+
 def _gone(pid: int, within_s: float) -> bool:
     deadline = time.monotonic() + within_s
     while time.monotonic() < deadline:
@@ -81,10 +91,9 @@ def test_the_ground_station_runs_in_its_own_session_and_ctrl_c_reaches_it(tmp_pa
     try:
         child = _child_of(proc.pid)
         assert os.getsid(child) == child != os.getsid(proc.pid)
-        group = Path(f"/proc/{child}/autogroup")
-        if group.exists():  # kernels with autogroup support
-            assert group.read_text().split()[0] != Path(
-                f"/proc/{proc.pid}/autogroup").read_text().split()[0]
+        groups = [_autogroup(p) for p in (child, proc.pid)]
+        if all(groups):  # kernels that report autogroups (some sandboxes' /proc reads empty)
+            assert groups[0] != groups[1]
         _wait_for_run(tmp_path)
         proc.send_signal(signal.SIGINT)  # Ctrl-C goes to the launcher, the terminal's job
         out, _ = proc.communicate(timeout=30)

@@ -176,6 +176,10 @@ def test_a_worker_without_offset_takes_a_late_clock_from_the_bus_and_follows_a_n
             # re-publications can reach it.
             pool.start()
             pool.begin()
+            # A sample put before the router has the worker's subscription reaches nobody
+            # (as the bridge's are, it would be sent again next period; this one is sent once).
+            for s in sysids:
+                assert bus.wait_subscribed(bus.keys.vehicle_state(s), 10.0)
             publish_beside(bus, sysids, 105.0, 5.0)
             assert bus.wait_for(lambda: set(bus.latest_trajectories()) == set(sysids), 10.0)
             for s, traj in bus.latest_trajectories().items():
