@@ -42,12 +42,11 @@ __all__ = [
 # control at 250 Hz, replayed open-loop against eq.10 by DOP853 at 1e-12 from the bank's own
 # motor commands, drifts at most 4.3 mm at 250 Hz (0.25 mm at 500 Hz; the replay has no
 # feedback, so attitude error integrates into position); flown closed-loop, the 250 Hz and
-# 500 Hz trajectories differ by at most 0.002 mm. Half the physics cost of 500 Hz.
-# But the default stays 500 Hz: the supervisor's head-on loopback test
-# (tests/gcs/test_safety_loopback.py) flew min ratios 0.64, 1.16, 0.76 at 250 Hz and 1.14,
-# 1.25, 1.06 at 500 Hz on a quiet machine (2026-12-18, 20:50 UTC). Hard braking at the
-# acceleration limit is where the rate matters; until that is understood, 500 Hz.
-PHYSICS_HZ_DEFAULT = 500.0
+# 500 Hz trajectories differ by at most 0.002 mm. Half the physics cost of 500 Hz, which a
+# loaded machine needs. (The supervisor's head-on loopback test once failed at 250 Hz only by
+# chance of timing: its filter did not model the vehicle's 0.2 s response delay, at either
+# rate; see gcs/safety/delay.py.)
+PHYSICS_HZ_DEFAULT = 250.0
 CONTROL_HZ_DEFAULT = 250.0
 
 # Below this speed a disarmed motor is taken as stopped [rad/s] (thrust < 1e-5 N).

@@ -200,7 +200,8 @@ class Flight:
         # the straight-leg runner has none, so there the supervisor brakes.
         governed = isinstance(self.mission, PlannedMission)
         self.safety = SafetySupervisor(link, sysids, self.scenario.separation,
-                                       SupervisorParams(brake_on_hold_all=not governed))
+                                       SupervisorParams(brake_on_hold_all=not governed),
+                                       obstacles=self.scenario.world.obstacles)
         self.safety.on_hold_all(lambda event: log.warning(
             "safety: hold-all at t=%.1f s (%s): %s", event.t_s, event.reason,
             list(event.sysids)))

@@ -28,7 +28,11 @@ most nᵀ(u_i − u_j) the box allows).
 the component with the larger h: max(h_h, h_v) is the nonsmooth barrier of the union of the two
 safe sets (Glotfelter, Cortés, Egerstedt 2017), and choosing by h (not by the spec's distance
 term alone) never picks a component whose barrier is negative while the other's is positive.
-Where the components' h are equal both are safe; ties go to the horizontal component.
+Where the components' h are equal both are safe; ties go to the horizontal component. One
+exception, when both are negative: if only one component is still outside its band
+(d > D_eff), the pair is constrained on that one. Inside a band h is below −√(2A·depth), so a
+pair at one altitude that closes too fast horizontally would otherwise be sent apart
+vertically, a recovery of 1.5 m or more, while it meets horizontally.
 
 **Class K.** Linear, γ h (γ in 1/s): the filter runs at a sample period T, and h_{k+1} ≈
 (1 − γT)·h_k stays ≥ 0 whenever γT ≤ 1 (the first-order discrete-time condition). The paper's
@@ -48,7 +52,8 @@ for a numeric state (non-finite inputs are refused with :class:`BarrierInputErro
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
 from enum import Enum
 
 import numpy as np
@@ -56,7 +61,9 @@ import osqp
 import scipy.sparse as sp
 
 from gcs.errors import UserError
+from gcs.model.geometry import Shape
 from gcs.model.separation import SeparationSpec
+from gcs.safety.obstacles import ObstacleRows, obstacle_rows
 
 HORIZONTAL, VERTICAL = 0, 1  # barrier component of a pair (BarrierResult.mode)
 _SLACK_MIN_M = 1e-12  # d − D_eff floor inside the derivative's square root (no 1/0)
@@ -130,6 +137,7 @@ class BarrierResult:
     ratio: np.ndarray  # spec ratio of the predicted positions
     nominal_ok: np.ndarray  # (K,) the nominal accelerations satisfy the row
     iterations: int = 0
+    obstacles: ObstacleRows = field(default_factory=ObstacleRows.none)  # vehicle-obstacle rows
 
     @property
     def involved(self) -> np.ndarray:
@@ -137,6 +145,7 @@ class BarrierResult:
         mask = np.zeros(len(self.u_ned_m_s2), bool)
         mask[self.pair_i] = True
         mask[self.pair_j] = True
+        mask[self.obstacles.vehicle] = True
         return mask
 
     @property
@@ -244,8 +253,11 @@ def pair_rows(dp: np.ndarray, dv: np.ndarray, e_p_m: np.ndarray, e_v_m_s: np.nda
             drift = drift + across2 / np.maximum(d, _SLACK_MIN_M)
         # Inside the component the pair is asked for its full braking A apart (recovery).
         bound = np.where(slack > 0.0, np.minimum(-params.gamma_1_s * h - drift, a), a)
-        out.append((normal, h, bound))
-    vertical = out[1][1] > out[0][1]
+        out.append((normal, h, bound, slack > 0.0))
+    # By h (the union of the two safe sets), except where only one component is still
+    # outside its band: recovery is along that one (inside the other, nothing but it helps).
+    outside_h, outside_v = out[0][3], out[1][3]
+    vertical = np.where(outside_h != outside_v, outside_v, out[1][1] > out[0][1])
     pick = vertical[:, None]
     return PairRows(np.where(vertical, VERTICAL, HORIZONTAL).astype(np.int8),
                     np.where(pick, out[1][0], out[0][0]),
@@ -266,17 +278,39 @@ def filter_accelerations(pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
     p = _checked("pos_ned_m", pos_ned_m, None)
     n = len(p)
     v = _checked("vel_ned_m_s", vel_ned_m_s, n)
+    u_nom = _checked("u_nom_ned_m_s2", u_nom_ned_m_s2, n)
+    u_carry = u_nom if u_carry_ned_m_s2 is None else _checked("u_carry_ned_m_s2",
+                                                               u_carry_ned_m_s2, n)
+    age = _horizon("age_s", age_s, n)
+    p = p + v * age[:, None] + 0.5 * u_carry * (age**2)[:, None]
+    v = v + u_carry * age[:, None]
+    return filter_predicted(p, v, u_nom, spec, params, age, period_s)
+
+
+def _horizon(name: str, value: np.ndarray | float, n: int) -> np.ndarray:
+    out = np.broadcast_to(np.asarray(value, float), (n,))
+    if not (np.all(np.isfinite(out)) and np.all(out >= 0)):
+        raise BarrierInputError(f"barrier {name} must be finite and ≥ 0, got {value!r}")
+    return out
+
+
+def filter_predicted(pos_pred_ned_m: np.ndarray, vel_pred_ned_m_s: np.ndarray,
+                     u_nom_ned_m_s2: np.ndarray, spec: SeparationSpec, params: BarrierParams,
+                     horizon_s: np.ndarray | float, period_s: float = 0.05,
+                     obstacles: Sequence[Shape] = ()) -> BarrierResult:
+    """As :func:`filter_accelerations`, for states the caller already predicted to the time
+    the answer takes effect, ``horizon_s`` (scalar or (N,), s) after each was measured: the
+    horizon sizes the delay bounds (e_p = ½·e·h², e_v = e·h, e = ``accel_error_m_s2``).
+    ``obstacles``: static shapes each vehicle keeps ``spec.clearance_m(margin_m)`` from
+    (gcs/safety/obstacles.py)."""
+    p = _checked("pos_pred_ned_m", pos_pred_ned_m, None)
+    n = len(p)
+    v = _checked("vel_pred_ned_m_s", vel_pred_ned_m_s, n)
     box = params.a_max_m_s2
     # Not clipped: a nominal beyond the box that keeps every row is passed as it is (the rows
     # are the safety condition; the box is what the filter itself may command).
     u_nom = _checked("u_nom_ned_m_s2", u_nom_ned_m_s2, n)
-    u_carry = u_nom if u_carry_ned_m_s2 is None else _checked("u_carry_ned_m_s2",
-                                                               u_carry_ned_m_s2, n)
-    age = np.broadcast_to(np.asarray(age_s, float), (n,))
-    if not (np.all(np.isfinite(age)) and np.all(age >= 0)):
-        raise BarrierInputError(f"barrier age_s must be finite and ≥ 0, got {age_s!r}")
-    p = p + v * age[:, None] + 0.5 * u_carry * (age**2)[:, None]
-    v = v + u_carry * age[:, None]
+    age = _horizon("horizon_s", horizon_s, n)
     e_p = 0.5 * params.accel_error_m_s2 * age**2
     e_v = params.accel_error_m_s2 * age
     # Rows every acceleration within `reach` (per axis) satisfies are not built: `reach`
@@ -289,32 +323,36 @@ def filter_accelerations(pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
     rows = PairRows(rows.mode[needed], rows.normal[needed], rows.bound_m_s2[needed],
                     rows.h_m_s[needed])
     ratio = spec.ratio(p[i], p[j])
+    obs = obstacle_rows(p, v, e_p, e_v, obstacles, spec.clearance_m(params.margin_m),
+                        params.a_brake_m_s2, params.gamma_1_s, reach)
 
     def result(status: FilterStatus, u: np.ndarray, ok: np.ndarray, iters: int = 0
                ) -> BarrierResult:
         return BarrierResult(status, u, u_nom, p, v, i, j, rows.mode, rows.normal,
-                             rows.bound_m_s2, rows.h_m_s, ratio, ok, iters)
+                             rows.bound_m_s2, rows.h_m_s, ratio, ok, iters, obs)
 
     du = u_nom[i] - u_nom[j]
     nominal_ok = np.einsum("kc,kc->k", rows.normal, du) >= rows.bound_m_s2
-    if np.all(nominal_ok):
+    if np.all(nominal_ok) and np.all(obs.margin(u_nom) >= 0.0):
         return result(FilterStatus.CLEAR, u_nom.copy(), nominal_ok)
-    status, u_sub, iters = _solve(u_nom, i, j, rows, box)
+    status, u_sub, iters = _solve(u_nom, i, j, rows, obs, box)
     if status.braking:
         u = u_nom.copy()
-        involved = np.union1d(i, j)
+        involved = np.union1d(np.union1d(i, j), obs.vehicle)
         u[involved] = braking_acceleration(v[involved], box, period_s)
         return result(status, u, nominal_ok, iters)
     res = result(status, u_sub, nominal_ok, iters)
-    if status is FilterStatus.FILTERED and np.min(res.row_margin()) < -_ROW_TOL_M_S2:
+    worst = min(np.min(res.row_margin(), initial=np.inf),
+                np.min(obs.margin(u_sub), initial=np.inf))
+    if status is FilterStatus.FILTERED and worst < -_ROW_TOL_M_S2:
         res = result(FilterStatus.INACCURATE, u_sub, nominal_ok, iters)
     return res
 
 
 def _solve(u_nom: np.ndarray, i: np.ndarray, j: np.ndarray, rows: PairRows,
-           box: float) -> tuple[FilterStatus, np.ndarray, int]:
+           obs: ObstacleRows, box: float) -> tuple[FilterStatus, np.ndarray, int]:
     """min Σ‖u − u_nom‖² over the vehicles in a row, rows and box; others keep u_nom."""
-    involved = np.union1d(i, j)
+    involved = np.union1d(np.union1d(i, j), obs.vehicle).astype(int)
     m = len(involved)
     slot = np.full(len(u_nom), -1)
     slot[involved] = np.arange(m)
@@ -324,10 +362,15 @@ def _solve(u_nom: np.ndarray, i: np.ndarray, j: np.ndarray, rows: PairRows,
                           axis=1).ravel()
     vals = np.concatenate([rows.normal, -rows.normal], axis=1).ravel()
     pair_block = sp.csc_matrix((vals, (np.repeat(np.arange(k), 6), cols)), shape=(k, 3 * m))
-    a_mat = sp.vstack([pair_block, sp.identity(3 * m, format="csc")], format="csc")
+    n_obs = len(obs)
+    obs_cols = (3 * slot[obs.vehicle][:, None] + xyz).ravel()
+    obs_block = sp.csc_matrix((obs.normal.ravel(), (np.repeat(np.arange(n_obs), 3), obs_cols)),
+                              shape=(n_obs, 3 * m))
+    a_mat = sp.vstack([pair_block, obs_block, sp.identity(3 * m, format="csc")], format="csc")
     x_nom = u_nom[involved].ravel()
-    lo = np.concatenate([rows.bound_m_s2 + _TIGHTEN_M_S2, np.full(3 * m, -box)])
-    hi = np.concatenate([np.full(k, np.inf), np.full(3 * m, box)])
+    lo = np.concatenate([rows.bound_m_s2 + _TIGHTEN_M_S2, obs.bound_m_s2 + _TIGHTEN_M_S2,
+                         np.full(3 * m, -box)])
+    hi = np.concatenate([np.full(k + n_obs, np.inf), np.full(3 * m, box)])
     solver = osqp.OSQP()
     solver.setup(2.0 * sp.identity(3 * m, format="csc"), -2.0 * x_nom, a_mat, lo, hi,
                  verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=True, max_iter=10000)

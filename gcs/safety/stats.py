@@ -30,7 +30,8 @@ class Intervention:
     pairs: tuple[PairLog, ...]  # the active pairs when it began
     status: str  # the filter's status when it began
     end_s: float = math.nan
-    worst_ratio: float = math.inf  # smallest predicted ratio of an active pair during it
+    worst_ratio: float = math.inf  # smallest ratio of an active pair during it, predicted
+    # to when a command sent then takes effect (SupervisorParams.response_s)
     all_vehicles: set[int] = field(default_factory=set)
 
     def __post_init__(self) -> None:
@@ -59,7 +60,7 @@ class SupervisorStats:
     filtered_steps: int = 0  # the QP changed an acceleration
     braking_steps: int = 0  # infeasible / solver failed: the involved braked
     time_active_s: float = 0.0
-    worst_ratio: float = math.inf  # smallest ratio among the supervised (predicted states)
+    worst_ratio: float = math.inf  # smallest ratio among the supervised (states carried to now)
     interventions: list[Intervention] = field(default_factory=list)
     escalations: list[HoldAll] = field(default_factory=list)
     _last_s: float = math.nan

@@ -4,15 +4,18 @@ overriding the setpoints of threatened vehicles only (docs/safety.md).
 On the link's event loop, every ``1/rate_hz`` wall seconds (:meth:`SafetySupervisor.step`):
 
 1. each supervised vehicle's *measured* state (``link.telemetry.snapshot``) and its age;
-2. its nominal acceleration, from the latest setpoint the stream sampled for it (the stream
-   filter hook records it) through the autopilot's tracking law;
-3. the barrier filter (one QP) over every vehicle that has both; the states are carried
-   forward by their age under the acceleration last sent;
-4. vehicles whose acceleration the filter changed are *overridden*: until they have been clear
+2. that state carried to now, then on to now + ``response_s`` (when a command sent now takes
+   effect), each vehicle flying the accelerations commanded ``response_s`` earlier
+   (gcs/safety/delay.py: what it was sent before this step cannot be taken back);
+3. its nominal acceleration, from the latest setpoint the stream sampled for it (the stream
+   filter hook records it) through the autopilot's tracking law, at its state now;
+4. the barrier filter (one QP) over every vehicle that has both, on the states at
+   now + ``response_s``;
+5. vehicles whose acceleration the filter changed are *overridden*: until they have been clear
    for ``clear_hold_s``, every setpoint the stream sends them is the filtered acceleration's
    setpoint (:func:`~gcs.safety.setpoints.setpoint_from_acceleration`) from their state carried
    to the send time; everyone else's setpoint passes unchanged;
-5. hold-all: a vehicle whose telemetry is older than ``stale_timeout_s`` while it is within
+6. hold-all: a vehicle whose telemetry is older than ``stale_timeout_s`` while it is within
    the filter's range of another cannot be predicted; then every other vehicle is braked to a
    stop and the hold-all listeners are called, until it is fresh again (or far away).
 
@@ -23,20 +26,22 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from gcs.clock import SharedClock
+from gcs.model.geometry import Shape
 from gcs.model.separation import SeparationSpec
 from gcs.model.trajectory import Setpoint
 from gcs.safety.barrier import (
     BarrierParams,
     BarrierResult,
     braking_acceleration,
-    filter_accelerations,
+    filter_predicted,
 )
+from gcs.safety.delay import CommandHistory, carry
 from gcs.safety.setpoints import TrackingModel, nominal_acceleration, setpoint_from_acceleration
 from gcs.safety.stats import HoldAll, Intervention, SupervisorStats
 
@@ -54,6 +59,10 @@ class SupervisorParams:
     clear_hold_s: float = 0.5  # an override ends after the filter left it alone this long
     command_timeout_s: float = 1.0  # a vehicle no setpoint was sampled for this long: ignored
     latency_s: float = 0.0  # added to every telemetry age (link latency t_s does not see)
+    # The vehicle flies a commanded acceleration this long after it is sent (attitude lag:
+    # gcs/safety/delay.py). 0.2 s: the simulated airframe's fitted 0.18–0.19 s, rounded up.
+    # A real PX4 multicopter is of the same order (MC_ROLL_P 6.5 /s, rate loop, motors).
+    response_s: float = 0.2
     # Hold-all brakes the predictable vehicles itself. A mission with a time governor sets
     # this False: the governor stops plan time for the whole fleet along its plan (stale
     # vehicles included), which a brake of the fresh vehicles alone would not.
@@ -76,8 +85,9 @@ class SafetySupervisor:
 
     def __init__(self, link, sysids: list[int], spec: SeparationSpec,
                  params: SupervisorParams | None = None, clock: SharedClock | None = None,
-                 ) -> None:
+                 obstacles: Sequence[Shape] = ()) -> None:
         self.link, self.spec = link, spec
+        self.obstacles = tuple(obstacles)  # static shapes every vehicle keeps its clearance from
         self.params = params or SupervisorParams()
         self.clock = clock or link.clock
         self.sysids = list(sysids)
@@ -85,7 +95,7 @@ class SafetySupervisor:
         self.last_result: BarrierResult | None = None
         self._commanded: dict[int, Setpoint] = {}  # latest sampled setpoint (nominal)
         self._commanded_at: dict[int, float] = {}
-        self._u_sent: dict[int, np.ndarray] = {}
+        self._history: dict[int, CommandHistory] = {}  # accelerations in effect, per vehicle
         self._overrides: dict[int, _Override] = {}
         self._episode: Intervention | None = None
         self._hold_all: HoldAll | None = None
@@ -166,39 +176,49 @@ class SafetySupervisor:
         was_active = self.active
         self.stats.tick(now_s, was_active)
         p = self.params
-        ids, pos, vel, age = [], [], [], []
+        ids, pos_now, vel_now, pos_eff, vel_eff, horizon, u_nom = [], [], [], [], [], [], []
         stale = []
         for sysid in self.sysids:
             snap = self.link.telemetry.snapshot(sysid)
             if snap is None or not snap.has_position:
                 continue
-            a = max(now_s - snap.t_s, 0.0) + p.latency_s
+            t_meas = snap.t_s - p.latency_s
+            a = max(now_s - t_meas, 0.0)
             if a > p.stale_timeout_s:
                 stale.append((sysid, snap.pos_ned_m, a))
                 continue
             t_cmd = self._commanded_at.get(sysid)
             if t_cmd is None or now_s - t_cmd > p.command_timeout_s:
                 continue
+            hist = self._history.setdefault(sysid, CommandHistory(
+                p.response_s + p.stale_timeout_s + 1.0))
+            u_first = nominal_acceleration(self._commanded[sysid], snap.pos_ned_m,
+                                           snap.vel_ned_m_s, p.tracking)
+            q, w = carry(snap.pos_ned_m, snap.vel_ned_m_s, t_meas, now_s, hist, p.response_s,
+                         u_first)
+            u_k = nominal_acceleration(self._commanded[sysid], q, w, p.tracking)
+            q_eff, w_eff = carry(q, w, now_s, now_s + p.response_s, hist, p.response_s, u_k)
             ids.append(sysid)
-            pos.append(snap.pos_ned_m)
-            vel.append(snap.vel_ned_m_s)
-            age.append(a)
+            pos_now.append(q)
+            vel_now.append(w)
+            pos_eff.append(q_eff)
+            vel_eff.append(w_eff)
+            horizon.append(max(now_s + p.response_s - t_meas, 0.0))
+            u_nom.append(u_k)
         self.stats.steps += 1
-        pos_a, vel_a = np.array(pos).reshape(-1, 3), np.array(vel).reshape(-1, 3)
+        pos_a = np.array(pos_now).reshape(-1, 3)
         self._check_stale(now_s, stale, ids, pos_a)
         if len(ids) < 2:
             self._release_all(now_s)
             self._notify_active(was_active)
             return None
         b = p.barrier
-        age_a = np.array(age)
-        u_nom = np.array([nominal_acceleration(self._commanded[s], pos_a[k], vel_a[k],
-                                               p.tracking) for k, s in enumerate(ids)])
-        u_carry = np.array([self._u_sent.get(s, u_nom[k]) for k, s in enumerate(ids)])
-        res = filter_accelerations(pos_a, vel_a, u_nom, self.spec, b, age_a, u_carry,
-                                   period_s=1.0 / p.rate_hz)
+        u_nom_a = np.array(u_nom)
+        res = filter_predicted(np.array(pos_eff), np.array(vel_eff), u_nom_a, self.spec, b,
+                               np.array(horizon), period_s=1.0 / p.rate_hz,
+                               obstacles=self.obstacles)
         self.last_result = res
-        self.stats.observe(now_s, res, self.spec.pairwise_min_ratio(res.pos_pred_ned_m)[0])
+        self.stats.observe(now_s, res, self.spec.pairwise_min_ratio(pos_a)[0])
         u = res.u_ned_m_s2
         if self._hold_all is not None and p.brake_on_hold_all:
             u = braking_acceleration(res.vel_pred_ned_m_s, b.a_max_m_s2,
@@ -206,20 +226,17 @@ class SafetySupervisor:
             changed = np.ones(len(ids), bool)
         else:
             changed = res.changed | (res.involved if res.status.braking else False)
-        t_pred = now_s  # the states are carried to now (their age) by the filter
         for k, sysid in enumerate(ids):
             ov = self._overrides.get(sysid)
             if changed[k]:
-                self._overrides[sysid] = _Override(t_pred, res.pos_pred_ned_m[k],
-                                                   res.vel_pred_ned_m_s[k], u[k], now_s)
+                self._overrides[sysid] = _Override(now_s, pos_now[k], vel_now[k], u[k], now_s)
             elif ov is not None:
                 if now_s - ov.last_changed_s >= p.clear_hold_s:
                     del self._overrides[sysid]
                 else:  # still held: fly the (now unchanged) filtered acceleration
-                    self._overrides[sysid] = _Override(t_pred, res.pos_pred_ned_m[k],
-                                                       res.vel_pred_ned_m_s[k], u[k],
+                    self._overrides[sysid] = _Override(now_s, pos_now[k], vel_now[k], u[k],
                                                        ov.last_changed_s)
-            self._u_sent[sysid] = u[k] if sysid in self._overrides else u_nom[k]
+            self._history[sysid].add(now_s, u[k] if sysid in self._overrides else u_nom_a[k])
         for sysid in [s for s in self._overrides if s not in ids]:
             del self._overrides[sysid]  # no longer supervisable: the stream's own rules apply
         self._track_episode(now_s, ids, res, changed)

@@ -43,9 +43,14 @@ def comp_h(dp, dv, vertical, depth_m, a_brake):
 
 
 def pair_h(dp, dv, params=PARAMS):
-    """(h, vertical?) of a pair: the larger component's h (ties horizontal)."""
+    """(h, vertical?) of a pair: the larger component's h (ties horizontal); but where only one
+    component is outside its band (distance > depth), that one."""
     hh = comp_h(dp, dv, False, SPEC.horizontal_m + params.margin_m, params.a_brake_m_s2)
     hv = comp_h(dp, dv, True, SPEC.vertical_m + params.margin_m, params.a_brake_m_s2)
+    out_h = math.hypot(dp[0], dp[1]) > SPEC.horizontal_m + params.margin_m
+    out_v = abs(dp[2]) > SPEC.vertical_m + params.margin_m
+    if out_h != out_v:
+        return (hv, True) if out_v else (hh, False)
     return (hv, True) if hv > hh else (hh, False)
 
 

@@ -81,10 +81,11 @@ def test_head_on_pair_is_overridden_apart_and_a_distant_vehicle_passes_unchanged
     # 1 is south of 2 and flying north: its override brakes (acceleration south, −e)
     assert out[1].acc_ned_m_s2[1] < 0
     assert out[2].acc_ned_m_s2[1] > 0
-    # the override is the filtered acceleration's setpoint from the state carried to t
+    # the override is the filtered acceleration's setpoint from the state carried to t: the
+    # state measured at 0.0 (age 0, so it is the state now), flying u from now on
     k1 = [1, 2, 3].index(1)
     u = res.u_ned_m_s2[k1]
-    p, v = res.pos_pred_ned_m[k1], res.vel_pred_ned_m_s[k1]
+    p, v = np.array([0, -2.0, -5]), np.array([0, 2.0, 0])
     dt = 0.02
     expect = setpoint_from_acceleration(0.02, p + v * dt + 0.5 * u * dt * dt, v + u * dt, u,
                                         link.stream.period_s / 2)
@@ -109,7 +110,9 @@ def test_clear_fleet_is_never_touched():
 
 
 def test_override_is_released_after_the_clear_hold_and_the_episode_is_logged():
-    params = SupervisorParams(clear_hold_s=0.3)
+    # No response delay: the logged pair is the measured one (test_safety_delay.py has the
+    # delay's own tests).
+    params = SupervisorParams(clear_hold_s=0.3, response_s=0.0)
     link, sup = rig({1: ([0, -1.5, -5], [0, 1.5, 0]), 2: ([0, 1.5, -5], [0, -1.5, 0])}, params)
     changes = []
     sup.on_active(changes.append)
@@ -152,7 +155,9 @@ def test_override_is_released_after_the_clear_hold_and_the_episode_is_logged():
 
 
 def test_stale_vehicle_near_others_escalates_to_hold_all_and_brakes_the_rest():
-    params = SupervisorParams(stale_timeout_s=0.5)
+    # No response delay: the brake acts on the measured velocities (with one, on the velocities
+    # 0.2 s on, after the vehicles' own accelerations towards their targets).
+    params = SupervisorParams(stale_timeout_s=0.5, response_s=0.0)
     link, sup = rig({1: ([0, 0, -5], [1.0, 0, 0]), 2: ([0, 4, -5], [0, -1.0, 0]),
                      3: ([0, 8, -5], [0, 0, 0])}, params)
     held = []

@@ -1,6 +1,6 @@
-"""The 250 Hz physics rate (4 ms steps as PX4 SITL's Gazebo and jMAVSim; the default is 500 Hz,
-see sim_vehicle/core.py: hard braking) against an
-exact integration of eq.10, over a closed-loop manoeuvre flown by the bank's own cascade.
+"""The 250 Hz physics rate (4 ms steps as PX4 SITL's Gazebo and jMAVSim; the default, see
+sim_vehicle/core.py) against an exact integration of eq.10, over a closed-loop manoeuvre
+flown by the bank's own cascade.
 
 The oracle is ``eq10_rhs`` of test_dynamics_oracle.py (eq.1/6/10 written again from the paper;
 nothing of sim_vehicle's model), integrated by DOP853 at rtol = atol = 1e-12 over each 4 ms
@@ -63,7 +63,7 @@ def replay(y0: np.ndarray, commands: np.ndarray) -> np.ndarray:
 
 
 def test_250_hz_physics_stays_within_millimetres_of_eq10_over_a_10_s_manoeuvre():
-    assert Rates().physics_hz == VehicleBank(load_airframe(), np.zeros(3)).physics_hz == 500.0
+    assert Rates().physics_hz == VehicleBank(load_airframe(), np.zeros(3)).physics_hz == 250.0
     y0, cmd_250, x_250 = fly(250.0)
     _, cmd_500, x_500 = fly(500.0)
     # The manoeuvre is not trivial: it travels on every axis and tilts far.

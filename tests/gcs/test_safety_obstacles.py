@@ -1,0 +1,120 @@
+"""The supervisor's obstacle rows (gcs/safety/obstacles.py).
+
+- Property: for one vehicle near a vertical cylinder (any state, any nominal acceleration),
+  the filter's answer keeps the barrier condition of its distance to the surface, computed
+  here from the cylinder's geometry (distance to the axis minus radius, no model code) and
+  differentiated numerically; a vehicle far from everything is left alone.
+- Closed loop (the delayed vehicles of test_safety_delay.py): a vehicle commanded straight
+  through a trunk stops outside its clearance with the obstacle rows, and hits it without
+  (measured 2026-12-25: 0.53 m from the surface, and −0.49 m: through the trunk).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from test_safety_delay import DT_S, VEHICLE_DELAY_S, autopilot
+from test_safety_supervisor import FakeLink, snap
+
+from gcs.model.geometry import Cylinder
+from gcs.model.separation import SeparationSpec
+from gcs.model.trajectory import Setpoint
+from gcs.safety.barrier import BarrierParams, FilterStatus, filter_predicted
+from gcs.safety.supervisor import SafetySupervisor, SupervisorParams
+
+SPEC = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
+PARAMS = BarrierParams()
+TREE = Cylinder(np.array([0.0, 0.0]), 0.5, z_top_ned_m=-20.0)
+CLEAR_M = SPEC.vehicle_radius_m + PARAMS.margin_m  # the depth the rows keep
+
+
+def h_side(p, v):
+    """Barrier of the distance to the trunk's side, from the geometry: √(2A(d − D)) + ḋ."""
+    r = math.hypot(p[0], p[1])
+    d = r - TREE.radius_m
+    rdot = (p[0] * v[0] + p[1] * v[1]) / r
+    slack = d - CLEAR_M
+    a = PARAMS.a_brake_m_s2
+    return math.sqrt(2 * a * slack) + rdot if slack >= 0 else -math.sqrt(
+        2 * a * -slack) + min(rdot, 0.0)
+
+
+vec = st.tuples(*[st.floats(-4, 4, allow_nan=False)] * 3)
+
+
+@settings(max_examples=300, deadline=None)
+@given(ne=st.tuples(st.floats(-6, 6), st.floats(-6, 6)), v=vec, u=vec)
+def test_the_answer_keeps_the_trunk_barrier(ne, v, u):
+    p = np.array([ne[0], ne[1], -5.0])
+    r = math.hypot(*ne)
+    assume(r > TREE.radius_m + CLEAR_M + 1e-3)  # outside the depth (inside: brake-away rows)
+    v = np.array(v)
+    v[2] = 0.0  # level flight: the row is the side's (the top is 15 m above)
+    u = np.array(u)
+    res = filter_predicted(p[None], v[None], u[None], SPEC, PARAMS, 0.0, obstacles=(TREE,))
+    assert res.status in (FilterStatus.CLEAR, FilterStatus.FILTERED)
+    out = res.u_ned_m_s2[0]
+    h = h_side(p, v)
+    eps = 1e-6
+    hdot = (h_side(p + v * eps + 0.5 * out * eps**2, v + out * eps)
+            - h_side(p - v * eps + 0.5 * out * eps**2, v - out * eps)) / (2 * eps)
+    if -PARAMS.gamma_1_s * h - PARAMS.a_brake_m_s2 * (p[:2] @ v[:2] / r) / math.sqrt(
+            2 * PARAMS.a_brake_m_s2 * (r - TREE.radius_m - CLEAR_M)) < PARAMS.a_brake_m_s2:
+        # Not capped. The flat-surface row leaves out the normal's turn (≥ 0 for a convex
+        # trunk), so the true ḣ is at least what the row asks: ḣ + γh ≥ 0.
+        assert hdot + PARAMS.gamma_1_s * h >= -1e-4 * (1 + abs(hdot)), (h, hdot)
+    else:  # capped: it brakes away from the axis at A (or more)
+        n = np.array([p[0], p[1], 0.0]) / r
+        assert n @ out >= PARAMS.a_brake_m_s2 - 1e-5
+    if res.status is FilterStatus.CLEAR:
+        assert np.array_equal(out, u)
+
+
+def test_a_vehicle_far_from_the_trunk_is_left_alone():
+    p = np.array([[30.0, 0.0, -5.0]])
+    u = np.array([[-3.0, 0.0, 0.0]])
+    res = filter_predicted(p, np.array([[-2.0, 0.0, 0.0]]), u, SPEC, PARAMS, 0.0,
+                           obstacles=(TREE,))
+    assert res.status is FilterStatus.CLEAR
+    assert len(res.obstacles) == 0
+
+
+def fly_into_the_trunk(obstacles) -> float:
+    """One vehicle 8 m south of the trunk, commanded 8 m past it; the least distance from its
+    centre to the trunk's surface over 8 s."""
+    link = FakeLink()
+    sup = SafetySupervisor(link, [1, 2], SPEC, SupervisorParams(), link.clock, obstacles)
+    link.stream.set_filter(sup.filter_setpoint)
+    # Vehicle 2 hovers far away: the filter needs two vehicles to run at all.
+    p = {1: np.array([-8.0, 0.0, -5.0]), 2: np.array([0.0, 40.0, -5.0])}
+    v = {s: np.zeros(3) for s in p}
+    goal = {1: np.array([8.0, 0.0, -5.0]), 2: p[2].copy()}
+    pending = {s: [(0.0, np.zeros(3))] for s in p}
+    sent = {}
+    least = math.inf
+    for k in range(round(8.0 / DT_S)):
+        t = k * DT_S
+        if k % 10 == 0:
+            for s in p:
+                link.telemetry.snaps[s] = snap(s, t, p[s], v[s])
+            sup.step(t)
+            for s in p:
+                sent[s] = link.stream.filter(s, t, Setpoint(t, goal[s], np.zeros(3),
+                                                            np.zeros(3)))
+        for s in p:
+            pending[s].append((t + VEHICLE_DELAY_S, autopilot(sent[s], p[s], v[s])))
+            while len(pending[s]) > 1 and pending[s][1][0] <= t + 1e-12:
+                pending[s].pop(0)
+            a = pending[s][0][1]
+            p[s] = p[s] + v[s] * DT_S + 0.5 * a * DT_S**2
+            v[s] = v[s] + a * DT_S
+        least = min(least, math.hypot(p[1][0], p[1][1]) - TREE.radius_m)
+    return least
+
+
+def test_a_vehicle_sent_through_a_trunk_stops_outside_its_clearance():
+    assert fly_into_the_trunk((TREE,)) >= SPEC.vehicle_radius_m
+    assert fly_into_the_trunk(()) < 0.0  # without the rows it flies through it
