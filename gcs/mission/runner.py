@@ -199,10 +199,9 @@ class Flight:
         # With a governor (the planned mission) hold-all stops plan time for the whole fleet;
         # the straight-leg runner has none, so there the supervisor brakes.
         governed = isinstance(self.mission, PlannedMission)
-        # Not the world's obstacles yet: with their rows, tud27 beside two busy loops flew 0.146
-        # and 0.348 (QP infeasible, 216 braking steps; docs/runtime-safety.md), quiet 1.216.
         self.safety = SafetySupervisor(link, sysids, self.scenario.separation,
-                                       SupervisorParams(brake_on_hold_all=not governed))
+                                       SupervisorParams(brake_on_hold_all=not governed),
+                                       obstacles=self.scenario.world.obstacles)
         self.safety.on_hold_all(lambda event: log.warning(
             "safety: hold-all at t=%.1f s (%s): %s", event.t_s, event.reason,
             list(event.sysids)))

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.model.geometry import Shape
+from gcs.model.geometry import Cylinder, Shape
 
 _SLACK_MIN_M = 1e-12
 
@@ -59,12 +59,17 @@ def obstacle_rows(pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, e_p_m: np.ndar
     any acceleration within ``reach`` per axis satisfies (b ≤ −reach·‖n‖₁) are left out."""
     if not obstacles or len(pos_ned_m) == 0:
         return ObstacleRows.none()
+    cylinders = [o for o in obstacles if isinstance(o, Cylinder)]
+    others = [o for o in obstacles if not isinstance(o, Cylinder)]
+    geometry = [_shape_geometry(o, pos_ned_m) for o in others]
+    if cylinders:
+        geometry.append(_cylinders_geometry(cylinders, pos_ned_m))
     a = a_brake_m_s2
     out = []
-    for shape in obstacles:
-        d = shape.signed_distance(pos_ned_m)
-        q = shape.closest_point(pos_ned_m)
-        away = pos_ned_m - q
+    for vehicle, d, q in geometry:
+        p, v = pos_ned_m[vehicle], vel_ned_m_s[vehicle]
+        e_p, e_v = e_p_m[vehicle], e_v_m_s[vehicle]
+        away = p - q
         norm = np.linalg.norm(away, axis=1)
         # Inside the solid (d < 0) the closest surface point is the way out: n points from the
         # vehicle to it. On the surface itself any outward direction is unknown: skip the
@@ -72,15 +77,14 @@ def obstacle_rows(pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, e_p_m: np.ndar
         ok = norm > 1e-9
         n = np.zeros_like(away)
         n[ok] = away[ok] / norm[ok, None] * np.where(d[ok] < 0, -1.0, 1.0)[:, None]
-        rdot = np.einsum("kc,kc->k", n, vel_ned_m_s)
-        slack = d - (clearance_m + e_p_m)
+        rdot = np.einsum("kc,kc->k", n, v)
+        slack = d - (clearance_m + e_p)
         root = np.sign(slack) * np.sqrt(2.0 * a * np.abs(slack))
-        h = root + np.where(slack >= 0.0, rdot, np.minimum(rdot, 0.0)) - e_v_m_s
+        h = root + np.where(slack >= 0.0, rdot, np.minimum(rdot, 0.0)) - e_v
         drift = a * rdot / np.sqrt(2.0 * a * np.maximum(slack, _SLACK_MIN_M))
         bound = np.where(slack > 0.0, np.minimum(-gamma_1_s * h - drift, a), a)
         keep = ok & (bound > -reach_m_s2 * np.sum(np.abs(n), axis=1))
-        idx = np.flatnonzero(keep)
-        out.append((idx, n[idx], bound[idx], h[idx], d[idx]))
+        out.append((vehicle[keep], n[keep], bound[keep], h[keep], d[keep]))
     vehicle = np.concatenate([o[0] for o in out]).astype(int)
     if len(vehicle) == 0:
         return ObstacleRows.none()
@@ -88,3 +92,37 @@ def obstacle_rows(pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, e_p_m: np.ndar
                         np.concatenate([o[2] for o in out]),
                         np.concatenate([o[3] for o in out]),
                         np.concatenate([o[4] for o in out]))
+
+
+def _shape_geometry(shape: Shape, pos_ned_m: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vehicle index, signed distance, closest point) of every vehicle to one shape."""
+    return (np.arange(len(pos_ned_m)), shape.signed_distance(pos_ned_m),
+            shape.closest_point(pos_ned_m))
+
+
+def _cylinders_geometry(cylinders: Sequence[Cylinder], pos_ned_m: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The same for many vertical cylinders at once, one (vehicle, cylinder) entry each (a
+    forest of 60 trunks costs one numpy pass, not 120 calls per step). Points inside a
+    cylinder, rare, take the shape's own methods."""
+    centre = np.array([c.centre_ne_m for c in cylinders])  # (K, 2)
+    radius = np.array([c.radius_m for c in cylinders])
+    top = np.array([c.z_top_ned_m for c in cylinders])
+    bottom = np.array([c.z_bottom_ned_m for c in cylinders])
+    n, k = len(pos_ned_m), len(cylinders)
+    d_ne = pos_ned_m[:, None, :2] - centre[None]  # (N, K, 2)
+    r = np.hypot(d_ne[..., 0], d_ne[..., 1])
+    unit = d_ne / np.where(r > 1e-12, r, 1.0)[..., None]
+    unit[r <= 1e-12] = (1.0, 0.0)
+    z = pos_ned_m[:, None, 2]
+    q = np.concatenate([centre[None] + unit * np.minimum(r, radius)[..., None],
+                        np.clip(z, top, bottom)[..., None]], axis=2)  # (N, K, 3)
+    d = np.linalg.norm(pos_ned_m[:, None, :] - q, axis=2)
+    inside = (r < radius) & (z > top) & (z < bottom)
+    for i, j in zip(*np.nonzero(inside), strict=True):
+        point = pos_ned_m[i:i + 1]
+        d[i, j] = cylinders[j].signed_distance(point)[0]
+        q[i, j] = cylinders[j].closest_point(point)[0]
+    vehicle = np.repeat(np.arange(n), k)
+    return vehicle, d.reshape(-1), q.reshape(-1, 3)

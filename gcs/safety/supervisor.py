@@ -203,7 +203,9 @@ class SafetySupervisor:
             vel_now.append(w)
             pos_eff.append(q_eff)
             vel_eff.append(w_eff)
-            horizon.append(max(now_s + p.response_s - t_meas, 0.0))
+            # The delay bounds grow over the measurement's age only: the response-delay model
+            # itself is conservative on the airframe with no allowance (test_response_delay).
+            horizon.append(a)
             u_nom.append(u_k)
         self.stats.steps += 1
         pos_a = np.array(pos_now).reshape(-1, 3)

@@ -6,7 +6,7 @@
 - A closed loop of two vehicles written here (double integrators that fly, 0.2 s late, what
   a PX4-like position controller makes of each setpoint) flown head-on through each other:
   the supervisor with its default response delay keeps them apart; the same supervisor told
-  the vehicles respond at once lets them break the separation (measured 2026-12-25: 1.43
+  the vehicles respond at once lets them break the separation (measured 2026-12-25: 1.19
   and 0.01; the loopback run with two sim-vehicle processes flies 1.44–1.46).
 """
 

@@ -6,7 +6,9 @@
   differentiated numerically; a vehicle far from everything is left alone.
 - Closed loop (the delayed vehicles of test_safety_delay.py): a vehicle commanded straight
   through a trunk stops outside its clearance with the obstacle rows, and hits it without
-  (measured 2026-12-25: 0.53 m from the surface, and −0.49 m: through the trunk).
+  (measured 2026-12-25: 0.45 m from the surface, and −0.49 m: through the trunk).
+- The forest fast path (all cylinders in one numpy pass) gives the rows of the per-shape path
+  (each cylinder through the Shape protocol only), points on an axis and inside included.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from gcs.model.geometry import Cylinder
 from gcs.model.separation import SeparationSpec
 from gcs.model.trajectory import Setpoint
 from gcs.safety.barrier import BarrierParams, FilterStatus, filter_predicted
+from gcs.safety.obstacles import obstacle_rows
 from gcs.safety.supervisor import SafetySupervisor, SupervisorParams
 
 SPEC = SeparationSpec(vehicle_radius_m=0.25, horizontal_m=0.8, vertical_m=1.5)
@@ -118,3 +121,44 @@ def fly_into_the_trunk(obstacles) -> float:
 def test_a_vehicle_sent_through_a_trunk_stops_outside_its_clearance():
     assert fly_into_the_trunk((TREE,)) >= SPEC.vehicle_radius_m
     assert fly_into_the_trunk(()) < 0.0  # without the rows it flies through it
+
+
+class AsShape:
+    """A cylinder seen only through the Shape protocol (the rows' per-shape path)."""
+
+    def __init__(self, cylinder):
+        self.c = cylinder
+
+    def signed_distance(self, points):
+        return self.c.signed_distance(points)
+
+    def closest_point(self, points):
+        return self.c.closest_point(points)
+
+    def aabb(self):
+        return self.c.aabb()
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_the_forest_fast_path_gives_the_per_shape_rows(seed):
+    rng = np.random.default_rng(seed)
+    trees = [Cylinder(rng.uniform(-5, 5, 2), float(rng.uniform(0.2, 1.0)),
+                      z_top_ned_m=float(rng.uniform(-8, -2))) for _ in range(6)]
+    n = 12
+    pos = np.column_stack([rng.uniform(-6, 6, (n, 2)), rng.uniform(-9, -0.5, n)])
+    pos[0, :2] = trees[0].centre_ne_m  # on an axis
+    pos[1] = [*trees[1].centre_ne_m, -1.0]  # inside a trunk
+    vel = rng.normal(0, 2, (n, 3))
+    e_p, e_v = rng.uniform(0, 0.1, n), rng.uniform(0, 0.5, n)
+    args = (CLEAR_M, PARAMS.a_brake_m_s2, PARAMS.gamma_1_s, 3.0)
+    fast = obstacle_rows(pos, vel, e_p, e_v, trees, *args)
+    slow = obstacle_rows(pos, vel, e_p, e_v, [AsShape(t) for t in trees], *args)
+
+    def table(rows):
+        t = np.column_stack([rows.vehicle, rows.distance_m, rows.bound_m_s2, rows.h_m_s,
+                             rows.normal])
+        return t[np.lexsort(t.T[::-1])]
+
+    assert len(fast) == len(slow)
+    np.testing.assert_allclose(table(fast), table(slow), atol=1e-9)

@@ -7,13 +7,14 @@ From hover, the bank gets setpoints as the supervisor sends an override: every 5
 state 25 ms ahead of its own state under u, with u as feed-forward (PX4's
 trajectory_setpoint with position, velocity and acceleration). Each manoeuvre changes u at
 given times. From the state at a change (t0: old command u₀, new u₁), the supervisor predicts
-v(t0 + h) = v(t0) + u₀·min(h, τ) + u₁·max(h − τ, 0) and allows e·h of error. The test checks
-that over h ≤ 0.5 s the vehicle is never further along its old command than that: the side
-on which the prediction would be unsafe.
+v(t0 + h) = v(t0) + u₀·min(h, τ) + u₁·max(h − τ, 0), with no allowance for error (its
+delay bounds cover the measurement's age only). The test checks that over h ≤ 0.5 s the
+vehicle is never further along its old command than that: the side on which the prediction
+would be unsafe.
 
-Measured (2026-12-25, 250 and 500 Hz physics alike): holds with τ = 0.15 and 0.2 s at every
-change of both manoeuvres; with τ = 0.1 s braking from the limit is 0.03–0.04 m/s beyond e·h;
-with no delay, the reversal is 0.47–0.48 m/s beyond and braking from the limit 1.13–1.14 m/s.
+Measured (2026-12-25, 250 and 500 Hz physics alike): holds with τ = 0.15, 0.2 and 0.25 s at
+every change of both manoeuvres, with no allowance; with no delay, the reversal is 0.47–0.48
+m/s beyond it and braking from the limit 1.13–1.14 m/s, even allowing 1 m/s² of error.
 
 Budget: < 5 s.
 """
@@ -27,7 +28,6 @@ from sim_vehicle.core import Target, VehicleBank
 from sim_vehicle.params import load_airframe
 
 SUPERVISOR_RESPONSE_S = 0.2  # gcs.safety.supervisor.SupervisorParams.response_s
-SUPERVISOR_ERROR_M_S2 = 1.0  # gcs.safety.barrier.BarrierParams.accel_error_m_s2
 PERIOD_S, LEAD_S = 0.05, 0.025
 HORIZON_S = 0.5
 # (time s, north acceleration m/s²) from which each command holds; the last runs 0.6 s.
@@ -65,7 +65,7 @@ def fly(schedule, physics_hz: float) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ts), np.array(vs)
 
 
-def worst_unsafe_error(ts, vs, schedule, tau_s: float) -> float:
+def worst_unsafe_error(ts, vs, schedule, tau_s: float, e_m_s2: float) -> float:
     """Largest (v − v_predicted)·sign(u₀ − u₁) − e·h over every change and h ≤ HORIZON_S."""
     worst = -np.inf
     for (_t_old, u0), (t_new, u1) in zip(((-1.0, 0.0), *schedule[:-1]), schedule,
@@ -75,7 +75,7 @@ def worst_unsafe_error(ts, vs, schedule, tau_s: float) -> float:
         keep = h <= HORIZON_S
         h = h[keep]
         predicted = vs[k0] + u0 * np.minimum(h, tau_s) + u1 * np.maximum(h - tau_s, 0.0)
-        err = (vs[k0:][keep] - predicted) * np.sign(u0 - u1) - SUPERVISOR_ERROR_M_S2 * h
+        err = (vs[k0:][keep] - predicted) * np.sign(u0 - u1) - e_m_s2 * h
         worst = max(worst, float(np.max(err)))
     return worst
 
@@ -88,6 +88,7 @@ def test_the_vehicle_is_never_further_along_an_old_command_than_the_supervisor_a
     ts, vs = fly(schedule, physics_hz)
     assert abs(vs[0]) < 1e-3  # settled in hover
     # 1e-9: float noise at h = 0, where the prediction is the measured velocity itself.
-    assert worst_unsafe_error(ts, vs, schedule, SUPERVISOR_RESPONSE_S) <= 1e-9
-    # and the delay is real: a supervisor that assumed none would be wrong on the unsafe side
-    assert worst_unsafe_error(ts, vs, schedule, 0.0) > 0.1
+    assert worst_unsafe_error(ts, vs, schedule, SUPERVISOR_RESPONSE_S, 0.0) <= 1e-9
+    # and the delay is real: a supervisor that assumed none would be wrong on the unsafe side,
+    # even allowing the filter's acceleration error (BarrierParams.accel_error_m_s2 = 1)
+    assert worst_unsafe_error(ts, vs, schedule, 0.0, 1.0) > 0.1
