@@ -64,9 +64,10 @@ from gcs.errors import UserError
 from gcs.model.geometry import Shape
 from gcs.model.separation import SeparationSpec
 from gcs.safety.obstacles import ObstacleRows, obstacle_rows
+from gcs.safety.row import distance_row
 
 HORIZONTAL, VERTICAL = 0, 1  # barrier component of a pair (BarrierResult.mode)
-_SLACK_MIN_M = 1e-12  # d − D_eff floor inside the derivative's square root (no 1/0)
+_SLACK_MIN_M = 1e-12  # distance floor of the turn terms' 1/d (coincident pairs)
 _TIGHTEN_M_S2 = 1e-5  # rows are solved this much tighter, so OSQP's tolerance lands inside
 _ROW_TOL_M_S2 = 1e-6  # a row counts as satisfied / binding within this
 
@@ -242,17 +243,15 @@ def pair_rows(dp: np.ndarray, dv: np.ndarray, e_p_m: np.ndarray, e_v_m_s: np.nda
             (n_h, dh, spec.horizontal_m, True), (n_v, dz, spec.vertical_m, False)):
         rdot = np.einsum("kc,kc->k", normal, dv)
         slack = d - (depth_d + params.margin_m + e_p_m)
-        root = np.sign(slack) * np.sqrt(2.0 * a * np.abs(slack))
         c = e_v_m_s + (2.0 * e_p_m * speed / np.maximum(d, _SLACK_MIN_M) if turn else 0.0)
-        # Inside the component (d < D_eff) its h must stay negative whatever ḋ is: a pair
-        # separating fast inside the vertical band is not safe by the vertical component.
-        h = root + np.where(slack >= 0.0, rdot, np.minimum(rdot, 0.0)) - c
-        drift = a * rdot / np.sqrt(2.0 * a * np.maximum(slack, _SLACK_MIN_M))
+        across2 = 0.0
         if turn:  # ‖Δv_ne‖² − ḋ² = the horizontal relative velocity across n, squared
             across2 = np.maximum(dv[:, 0] ** 2 + dv[:, 1] ** 2 - rdot**2, 0.0)
-            drift = drift + across2 / np.maximum(d, _SLACK_MIN_M)
-        # Inside the component the pair is asked for its full braking A apart (recovery).
-        bound = np.where(slack > 0.0, np.minimum(-params.gamma_1_s * h - drift, a), a)
+        # Inside the component (d < D_eff) its h stays negative whatever ḋ is (a pair
+        # separating fast inside the vertical band is not safe by the vertical component),
+        # and the pair is asked for its full braking A apart (recovery).
+        h, bound = distance_row(slack, rdot, c, a, params.gamma_1_s,
+                                across2 / np.maximum(d, _SLACK_MIN_M))
         out.append((normal, h, bound, slack > 0.0))
     # By h (the union of the two safe sets), except where only one component is still
     # outside its band: recovery is along that one (inside the other, nothing but it helps).

@@ -25,8 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.model.geometry import Cylinder, Shape
-
-_SLACK_MIN_M = 1e-12
+from gcs.safety.row import distance_row
 
 
 @dataclass(frozen=True)
@@ -64,7 +63,6 @@ def obstacle_rows(pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, e_p_m: np.ndar
     geometry = [_shape_geometry(o, pos_ned_m) for o in others]
     if cylinders:
         geometry.append(_cylinders_geometry(cylinders, pos_ned_m))
-    a = a_brake_m_s2
     out = []
     for vehicle, d, q in geometry:
         p, v = pos_ned_m[vehicle], vel_ned_m_s[vehicle]
@@ -78,11 +76,7 @@ def obstacle_rows(pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, e_p_m: np.ndar
         n = np.zeros_like(away)
         n[ok] = away[ok] / norm[ok, None] * np.where(d[ok] < 0, -1.0, 1.0)[:, None]
         rdot = np.einsum("kc,kc->k", n, v)
-        slack = d - (clearance_m + e_p)
-        root = np.sign(slack) * np.sqrt(2.0 * a * np.abs(slack))
-        h = root + np.where(slack >= 0.0, rdot, np.minimum(rdot, 0.0)) - e_v
-        drift = a * rdot / np.sqrt(2.0 * a * np.maximum(slack, _SLACK_MIN_M))
-        bound = np.where(slack > 0.0, np.minimum(-gamma_1_s * h - drift, a), a)
+        h, bound = distance_row(d - (clearance_m + e_p), rdot, e_v, a_brake_m_s2, gamma_1_s)
         keep = ok & (bound > -reach_m_s2 * np.sum(np.abs(n), axis=1))
         out.append((vehicle[keep], n[keep], bound[keep], h[keep], d[keep]))
     vehicle = np.concatenate([o[0] for o in out]).astype(int)
