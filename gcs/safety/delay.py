@@ -4,8 +4,9 @@ s − τ (docs/safety.md, "Response delay").
 A multicopter cannot change its acceleration at once: the attitude must turn first (and the
 motors spin up). Seen from the ground, a first-order lag of time constant τ acts, once its
 transient is over, like a pure delay of τ on velocity; a pure delay is what this module
-models. The simulated airframe's fitted delay is 0.18–0.19 s (a ±3 m/s² step sent as the
-supervisor sends it; tests/gcs/test_safety_delay.py measures it on sim_vehicle's bank).
+models. On the simulated airframe, τ = 0.2 s is conservative with no error allowance (the
+vehicle is never further along an old command than predicted; tests/sim_vehicle/
+test_response_delay.py measures it on sim_vehicle's bank).
 
 :class:`CommandHistory` keeps, per vehicle, the accelerations in effect from each command
 time on; :func:`carry` integrates a measured state forward through them, exactly (the
