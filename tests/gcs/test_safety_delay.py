@@ -94,29 +94,27 @@ def autopilot(sp: Setpoint, p: np.ndarray, v: np.ndarray) -> np.ndarray:
                    -A_LIMIT, A_LIMIT)
 
 
-def fly_head_on(params: SupervisorParams) -> float:
-    """Two vehicles 10 m apart at one altitude, each commanded 1 m past the other's start;
-    the supervisor and the stream at 20 Hz, telemetry fresh each step. Smallest spec ratio
-    of the true positions over 8 s."""
-    link = FakeLink()
-    sup = SafetySupervisor(link, [1, 2], SPEC, params, link.clock)
+def fly_delayed(sup: SafetySupervisor, link: FakeLink, start: dict, goal: dict,
+                metric, duration_s: float = 8.0) -> float:
+    """Vehicles from ``start`` commanded to ``goal`` (sysid → NED m), each flying what a PX4-like
+    autopilot makes of its setpoint VEHICLE_DELAY_S late; the supervisor and the stream at
+    20 Hz, telemetry fresh each step. The least ``metric(positions)`` over ``duration_s``."""
     link.stream.set_filter(sup.filter_setpoint)
-    p = {1: np.array([0.0, -5.0, -3.0]), 2: np.array([0.0, 5.0, -3.0])}
+    p = {s: np.array(x, float) for s, x in start.items()}
     v = {s: np.zeros(3) for s in p}
-    goal = {1: np.array([0.0, 6.0, -3.0]), 2: np.array([0.0, -6.0, -3.0])}
     pending = {s: [(0.0, np.zeros(3))] for s in p}  # (time it takes effect, acceleration)
     sent = {}
-    worst = math.inf
+    least = math.inf
     steps_per_tick = round(0.05 / DT_S)
-    for k in range(round(8.0 / DT_S)):
+    for k in range(round(duration_s / DT_S)):
         t = k * DT_S
         if k % steps_per_tick == 0:
             for s in p:
                 link.telemetry.snaps[s] = snap(s, t, p[s], v[s])
             sup.step(t)
             for s in p:
-                sent[s] = link.stream.filter(s, t, Setpoint(t, goal[s], np.zeros(3),
-                                                            np.zeros(3)))
+                sent[s] = link.stream.filter(s, t, Setpoint(t, np.asarray(goal[s], float),
+                                                            np.zeros(3), np.zeros(3)))
         for s in p:  # the autopilot's command from the held setpoint, flown DELAY later
             pending[s].append((t + VEHICLE_DELAY_S, autopilot(sent[s], p[s], v[s])))
             while len(pending[s]) > 1 and pending[s][1][0] <= t + 1e-12:
@@ -124,8 +122,18 @@ def fly_head_on(params: SupervisorParams) -> float:
             a = pending[s][0][1]
             p[s] = p[s] + v[s] * DT_S + 0.5 * a * DT_S**2
             v[s] = v[s] + a * DT_S
-        worst = min(worst, SPEC.ratio(p[1][None], p[2][None])[0])
-    return float(worst)
+        least = min(least, metric(p))
+    return float(least)
+
+
+def fly_head_on(params: SupervisorParams) -> float:
+    """Two vehicles 10 m apart at one altitude, each commanded 1 m past the other's start.
+    Smallest spec ratio of the true positions over 8 s."""
+    link = FakeLink()
+    sup = SafetySupervisor(link, [1, 2], SPEC, params, link.clock)
+    return fly_delayed(sup, link, {1: [0.0, -5.0, -3.0], 2: [0.0, 5.0, -3.0]},
+                       {1: [0.0, 6.0, -3.0], 2: [0.0, -6.0, -3.0]},
+                       lambda p: SPEC.ratio(p[1][None], p[2][None])[0])
 
 
 def test_the_delay_model_keeps_a_late_pair_apart_that_an_instant_model_does_not():

@@ -18,12 +18,11 @@ import math
 import numpy as np
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
-from test_safety_delay import DT_S, VEHICLE_DELAY_S, autopilot
-from test_safety_supervisor import FakeLink, snap
+from test_safety_delay import fly_delayed
+from test_safety_supervisor import FakeLink
 
 from gcs.model.geometry import Cylinder
 from gcs.model.separation import SeparationSpec
-from gcs.model.trajectory import Setpoint
 from gcs.safety.barrier import BarrierParams, FilterStatus, filter_predicted
 from gcs.safety.obstacles import obstacle_rows
 from gcs.safety.supervisor import SafetySupervisor, SupervisorParams
@@ -90,32 +89,10 @@ def fly_into_the_trunk(obstacles) -> float:
     centre to the trunk's surface over 8 s."""
     link = FakeLink()
     sup = SafetySupervisor(link, [1, 2], SPEC, SupervisorParams(), link.clock, obstacles)
-    link.stream.set_filter(sup.filter_setpoint)
     # Vehicle 2 hovers far away: the filter needs two vehicles to run at all.
-    p = {1: np.array([-8.0, 0.0, -5.0]), 2: np.array([0.0, 40.0, -5.0])}
-    v = {s: np.zeros(3) for s in p}
-    goal = {1: np.array([8.0, 0.0, -5.0]), 2: p[2].copy()}
-    pending = {s: [(0.0, np.zeros(3))] for s in p}
-    sent = {}
-    least = math.inf
-    for k in range(round(8.0 / DT_S)):
-        t = k * DT_S
-        if k % 10 == 0:
-            for s in p:
-                link.telemetry.snaps[s] = snap(s, t, p[s], v[s])
-            sup.step(t)
-            for s in p:
-                sent[s] = link.stream.filter(s, t, Setpoint(t, goal[s], np.zeros(3),
-                                                            np.zeros(3)))
-        for s in p:
-            pending[s].append((t + VEHICLE_DELAY_S, autopilot(sent[s], p[s], v[s])))
-            while len(pending[s]) > 1 and pending[s][1][0] <= t + 1e-12:
-                pending[s].pop(0)
-            a = pending[s][0][1]
-            p[s] = p[s] + v[s] * DT_S + 0.5 * a * DT_S**2
-            v[s] = v[s] + a * DT_S
-        least = min(least, math.hypot(p[1][0], p[1][1]) - TREE.radius_m)
-    return least
+    far = [0.0, 40.0, -5.0]
+    return fly_delayed(sup, link, {1: [-8.0, 0.0, -5.0], 2: far}, {1: [8.0, 0.0, -5.0], 2: far},
+                       lambda p: math.hypot(p[1][0], p[1][1]) - TREE.radius_m)
 
 
 def test_a_vehicle_sent_through_a_trunk_stops_outside_its_clearance():
